@@ -1,0 +1,1 @@
+"""Co-simulation master, monolithic reference solver, configuration and CLI."""

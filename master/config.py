@@ -1,0 +1,122 @@
+"""Configuration: the paper's TOML, a user's TOML, and ``--set`` overrides.
+
+One flat name space: every parameter name is unique across the sections
+[vehicle], [pavement] and [simulation], so ``--set E1=3e9`` needs no section.
+"""
+import dataclasses
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+from vrcommon.errors import ConfigError, ParameterError
+from vrcommon.params import build, check_value, field_specs, spec, validate
+from vehicle_fmu.params import VehicleParams
+from pavement_fmu.params import PavementParams
+
+PAPER_CONFIG = Path(__file__).parent / "data" / "paper.toml"
+
+
+@dataclass(frozen=True)
+class SimulationParams:
+    dt: float = spec(2.5e-4, "s", "time step of the reference solver (the default "
+                     "communication step of the co-simulation)", low=0.0, low_open=True)
+    duration: float = spec(6.0, "s", "simulated time", low=0.0, low_open=True)
+    run_in: float = spec(1.0, "s", "MA1 and MZr are taken over [run_in, duration]", low=0.0)
+    preroll: float = spec(12.0, "s", "the vehicle first runs alone on the rigid rough road "
+                          "for this long, ending where the coupled run starts (0: start at "
+                          "rest in static equilibrium on the road)", low=0.0)
+
+    def __post_init__(self):
+        validate(self)
+        if self.run_in >= self.duration:
+            raise ParameterError(f"parameter run_in={self.run_in!r} is out of range: must be "
+                                 f"< duration={self.duration!r} s")
+
+
+SECTIONS = {"vehicle": VehicleParams, "pavement": PavementParams, "simulation": SimulationParams}
+#: parameter name -> section
+SECTION_OF = {name: section for section, cls in SECTIONS.items() for name in field_specs(cls)}
+
+
+@dataclass(frozen=True)
+class Config:
+    vehicle: VehicleParams
+    pavement: PavementParams
+    simulation: SimulationParams
+
+    def flat(self):
+        """{name: value} of every parameter."""
+        out = {}
+        for section in SECTIONS:
+            out.update(dataclasses.asdict(getattr(self, section)))
+        return out
+
+    def replace(self, **overrides):
+        """A new Config with some parameters changed (flat names)."""
+        return config_from_values(self.flat(), overrides)
+
+
+def read_toml(path):
+    """Parse a TOML file into {name: value}, checking sections and names."""
+    path = Path(path)
+    try:
+        with open(path, "rb") as fh:
+            data = tomllib.load(fh)
+    except FileNotFoundError:
+        raise ConfigError(f"configuration file {str(path)!r} not found") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"configuration file {str(path)!r} is not valid TOML: {exc}") from None
+    values = {}
+    for section, table in data.items():
+        if section not in SECTIONS or not isinstance(table, dict):
+            raise ConfigError(f"{path.name}: unknown section [{section}] (known: "
+                              f"{', '.join(SECTIONS)})")
+        for name, value in table.items():
+            if SECTION_OF.get(name) != section:
+                where = f" (it belongs in [{SECTION_OF[name]}])" if name in SECTION_OF else ""
+                raise ConfigError(f"{path.name}: unknown parameter {name!r} in [{section}]{where}")
+            if isinstance(value, (dict, list)):
+                raise ConfigError(f"{path.name}: parameter {name!r} must be a single value")
+            values[name] = value
+    return values
+
+
+def parse_overrides(pairs):
+    """['NAME=VALUE', ...] -> {name: value}; values are checked later."""
+    out = {}
+    for pair in pairs or ():
+        name, sep, value = pair.partition("=")
+        name = name.strip()
+        if not sep or not name:
+            raise ParameterError(f"--set {pair!r}: expected NAME=VALUE")
+        if name not in SECTION_OF:
+            raise ParameterError(f"unknown parameter {name!r}")
+        out[name] = value.strip()
+    return out
+
+
+def config_from_values(base, overrides=None):
+    """Build a validated Config from flat {name: value} maps (later wins)."""
+    values = dict(base)
+    for name, value in (overrides or {}).items():
+        if name not in SECTION_OF:
+            raise ParameterError(f"unknown parameter {name!r}")
+        values[name] = value
+    grouped = {section: {} for section in SECTIONS}
+    for name, value in values.items():
+        section = SECTION_OF[name]
+        grouped[section][name] = check_value(name, value, field_specs(SECTIONS[section])[name])
+    return Config(**{section: build(SECTIONS[section], grouped[section]) for section in SECTIONS})
+
+
+def load_config(path=None, overrides=None):
+    """The paper's configuration, updated by a user's TOML file and overrides.
+
+    overrides: {name: value} or a list of 'NAME=VALUE' strings.
+    """
+    values = read_toml(PAPER_CONFIG)
+    if path is not None:
+        values.update(read_toml(path))
+    if not isinstance(overrides, dict):
+        overrides = parse_overrides(overrides)
+    return config_from_values(values, overrides)

@@ -1,0 +1,129 @@
+"""The paper's monolithic coupled solver (section III), the project's yardstick.
+
+Zhai's explicit method advances the coupled second-order system
+[vehicle Z; pavement U] (eq. 18-21) with psi = phi = 0 at the first step and
+1/2 afterwards; classical RK4 advances the hereditary variables X1, X2 over
+each step with U held at U_n (eq. 20). Because Zhai's prediction of Z_{n+1},
+V_{n+1} is explicit, the coupling quantities at t_{n+1} (contact elevations,
+tire forces) follow from the predicted states, and then both accelerations.
+The solver composes the same Vehicle and Pavement objects the FMUs wrap.
+"""
+import time as _time
+
+import numpy as np
+
+from vrcommon.errors import ParameterError, SimulationError
+from vehicle_fmu import Vehicle
+from pavement_fmu import Pavement
+from .results import Recorder, responses
+
+
+def check_step(pavement, dt, what="dt"):
+    """Refuse a step above the stability limit of the highest plate mode."""
+    limit = pavement.max_stable_step()
+    if dt > limit:
+        raise ParameterError(f"parameter {what}={dt!r} s is above the stability limit of "
+                             f"Zhai's method for the highest plate mode: largest stable step "
+                             f"{limit:.6g} s (NM={pavement.params.NM}, NN={pavement.params.NN})")
+
+
+def preroll_vehicle(vehicle, pavement, duration, dt):
+    """Run the vehicle alone on the rigid rough road over [-duration, 0] (s).
+
+    It starts at rest in static equilibrium on the road and arrives at t = 0
+    close to its periodic response to the road, so the coupled run does not
+    begin with a start-up transient (which decays over about 10 s, see
+    docs/MODEL.md). Returns (z, v) at t = 0, shape (7,) each.
+    """
+    steps = int(round(duration / dt))
+    t_start = -steps * dt
+    x, _, vx = vehicle.contact_positions(t_start)
+    vehicle.start(*pavement.rigid_surface(x, vx))
+    for k in range(1, steps + 1):
+        vehicle.predict(dt)
+        x, _, vx = vehicle.contact_positions(t_start + k * dt)
+        vehicle.accept(*pavement.rigid_surface(x, vx))
+    return vehicle.state.z.copy(), vehicle.state.v.copy()
+
+
+class ReferenceSolver:
+    """Monolithic coupled solver with a ``step`` method.
+
+    Parameters
+    ----------
+    config : master.config.Config
+
+    Attributes: ``vehicle``, ``pavement``, ``t`` (s), ``n`` (steps taken).
+    """
+
+    def __init__(self, config):
+        self.config = config
+        self.dt = config.simulation.dt
+        self.vehicle = Vehicle(config.vehicle)
+        self.pavement = Pavement(config.pavement)
+        check_step(self.pavement, self.dt)
+        self.n = 0
+        self._start()
+
+    @property
+    def t(self):
+        return self.n * self.dt
+
+    def _start(self):
+        """Initial state (docs/MODEL.md, "Start of a run"): the vehicle in the
+        state its pre-roll on the rigid road ends in (or at rest in static
+        equilibrium on the road when preroll = 0), the pavement at rest in
+        static equilibrium under the resulting tire forces, accelerations from
+        the equations of motion."""
+        veh, pav = self.vehicle, self.pavement
+        x, y, vx = veh.contact_positions(0.0)
+        z = v = None
+        if self.config.simulation.preroll > 0:
+            z, v = preroll_vehicle(veh, pav, self.config.simulation.preroll, self.dt)
+        r, r_rate = pav.rigid_surface(x, vx)
+        force = veh.output_forces(veh.start(r, r_rate, z, v))
+        pav.start(force, x, y)
+        self.zc, vzc, self.w = pav.contact(x, y, vx)
+        self.force = veh.output_forces(veh.start(self.zc, vzc, z, v))
+        pav.accept_initial(self.force, x, y)
+
+    def step(self):
+        """Advance the coupled system by one time step dt."""
+        veh, pav, dt = self.vehicle, self.pavement, self.dt
+        pav.predict(dt, self.t)
+        veh.predict(dt)
+        self.n += 1
+        x, y, vx = veh.contact_positions(self.t)
+        self.zc, vzc, self.w = pav.contact(x, y, vx)
+        self.force = veh.output_forces(veh.accept(self.zc, vzc))
+        pav.accept(self.force, x, y)
+        if not (np.isfinite(self.force).all() and np.isfinite(veh.state.a).all()):
+            raise SimulationError(f"reference solver diverged at t = {self.t:.6g} s", self.t)
+
+    def record(self, recorder):
+        z = self.vehicle.state.z
+        recorder.append_row([self.t, *z, self.vehicle.body_acceleration(), *self.force,
+                             *self.w, *self.zc])
+
+
+def run_reference(config, recorder=None):
+    """Run the reference solver over config.simulation.duration.
+
+    Returns (rows, summary) with the structured result array and a dict with
+    MA1 (m/s^2), MZr (mm), wall_s, steps, modes. On a failure the rows
+    recorded so far are kept in ``recorder`` and the error is re-raised.
+    """
+    sim = config.simulation
+    steps = int(round(sim.duration / sim.dt))
+    wall0 = _time.perf_counter()
+    solver = ReferenceSolver(config)
+    recorder = recorder if recorder is not None else Recorder(steps + 1)
+    solver.record(recorder)
+    for _ in range(steps):
+        solver.step()
+        solver.record(recorder)
+    wall = _time.perf_counter() - wall0
+    rows = recorder.rows()
+    summary = dict(responses(rows, sim.run_in), wall_s=wall, steps=steps,
+                   modes=solver.pavement.mode_count, dt=sim.dt, duration=sim.duration)
+    return rows, summary

@@ -1,0 +1,46 @@
+"""Parameters of the pavement, with units and allowed ranges (SI units).
+
+Defaults are the paper's section IV (moduli in Pa, viscosities in Pa s);
+A_r, NM and NN are not given by the paper: see docs/MODEL.md.
+"""
+from dataclasses import dataclass
+
+from vrcommon.params import spec, validate
+
+POS = dict(low=0.0, low_open=True)
+NONNEG = dict(low=0.0)
+POISSON = dict(low=-1.0, high=0.5, low_open=True, high_open=True)
+
+
+@dataclass(frozen=True)
+class PavementParams:
+    L: float = spec(600.0, "m", "plate length along the road (x)", **POS)
+    B: float = spec(24.0, "m", "plate width (y)", **POS)
+    h1: float = spec(0.09, "m", "upper (asphalt) layer thickness", **POS)
+    h2: float = spec(0.2, "m", "lower (base) layer thickness", **POS)
+    E1: float = spec(2400e6, "Pa", "asphalt instantaneous modulus (Burgers Maxwell spring)", **POS)
+    E2: float = spec(1100e6, "Pa", "base layer elastic modulus", **POS)
+    E3: float = spec(2400e6, "Pa", "asphalt Burgers Kelvin spring modulus", **POS)
+    eta2: float = spec(3159.32e6, "Pa.s", "asphalt Burgers Maxwell dashpot viscosity", **POS)
+    eta3: float = spec(509.61e6, "Pa.s", "asphalt Burgers Kelvin dashpot viscosity", **POS)
+    nu1: float = spec(0.35, "1", "asphalt Poisson ratio", **POISSON)
+    nu2: float = spec(0.35, "1", "base Poisson ratio", **POISSON)
+    rho1: float = spec(2613.0, "kg/m3", "asphalt density", **POS)
+    rho2: float = spec(2083.0, "kg/m3", "base density", **POS)
+    K: float = spec(48e6, "N/m3", "foundation modulus (Kelvin spring)", **POS)
+    C: float = spec(0.3e4, "N.s/m3", "foundation damping (Kelvin dashpot)", **NONNEG)
+    beta5: float = spec(0.1, "1", "asphalt square strain coefficient, eq. (4)")
+    beta6: float = spec(0.1, "1", "asphalt cubic strain coefficient, eq. (4)", **NONNEG)
+    beta7: float = spec(0.01, "1/m2", "foundation cubic coefficient, eq. (6)", **NONNEG)
+    A_r: float = spec(3.4e-3, "m", "road roughness amplitude (not in the paper)", **NONNEG)
+    L0: float = spec(2.3, "m", "road roughness wavelength", **POS)
+    NM: int = spec(1100, "", "number of sine modes along x", low=1, kind=int)
+    NN: int = spec(44, "", "number of sine modes along y", low=1, kind=int)
+    viscoelastic: bool = spec(True, "", "asphalt is Burgers-viscoelastic (false: elastic "
+                              "with modulus E1)", kind=bool)
+    paper_phase: bool = spec(False, "", "rear tires see the roughness l1+l2 ahead of the "
+                             "front ones, as the paper's formula (false: the road profile "
+                             "at each tire's own position)", kind=bool)
+
+    def __post_init__(self):
+        validate(self)

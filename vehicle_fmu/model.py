@@ -1,0 +1,188 @@
+"""Equations of motion of the 7-DOF vehicle, the paper's eq. (1)-(3) and (7).
+
+Coordinates ``Z = [zb, theta, phi, zt1, zt2, zt3, zt4]`` (m, rad, rad, m x 4),
+up positive, measured from the static equilibrium on a flat, rigid road: the
+paper writes its equations about that equilibrium, so gravity and the static
+spring preloads cancel and every force law below acts on the *dynamic*
+deflection. The linearisation at Z = 0 is then exactly the paper's Kv, Cv.
+
+Corner kinematics (read off the paper's Kv): suspension extension at corner i
+``ds_i = zb + a_i*theta + b_i*phi - zt_i`` with ``a = (-l1, +l2, -l1, +l2)``,
+``b = (-df, -dr, +df, +dr)``.
+
+Tire sign convention: compression ``dt_i = zc_i - zt_i`` (road surface
+elevation under the tire minus wheel displacement, m, positive when the tire
+is squeezed); the tire force ``Ft_i`` is the force of tire i *on the
+pavement*, positive downward, equal to the upward force on the wheel.
+"""
+import numpy as np
+from scipy import optimize
+
+from vrcommon.integrators import ZhaiState
+from .params import VehicleParams
+
+N_DOF = 7
+
+
+def tire_force(compression, compression_rate, kt, ct, beta1):
+    """Dynamic tire force (N), eq. (1): kt*d + beta1*kt*d^2 + ct*d'.
+
+    compression (m), compression_rate (m/s), kt (N/m), ct (N s/m), beta1 (1/m).
+    """
+    return kt * compression * (1.0 + beta1 * compression) + ct * compression_rate
+
+
+def suspension_spring_force(extension, ksl, beta2, beta3):
+    """Suspension spring force (N, positive in tension), eq. (2).
+
+    ksl*ds + beta2*ksl*ds^2 + beta3*ksl*ds^3 with ds the extension (m),
+    ksl (N/m), beta2 (1/m), beta3 (1/m^2).
+    """
+    return ksl * extension * (1.0 + extension * (beta2 + beta3 * extension))
+
+
+def damper_force(rate, csl, beta4, exponent):
+    """Hydraulic damper force (N, positive when extending), eq. (3).
+
+    csl*(1 + beta4*sgn(v))*|v|^(p-1)*v with v the extension rate (m/s) and
+    p = ``exponent`` (1.25 in the paper, 1 for a linear damper); beta4 > 0
+    makes rebound (extension) stiffer than compression.
+    """
+    return csl * (1.0 + beta4 * np.sign(rate)) * np.abs(rate) ** (exponent - 1.0) * rate
+
+
+class Vehicle:
+    """The vehicle's equations of motion and its integrator state.
+
+    Parameters
+    ----------
+    params : VehicleParams
+
+    Attributes
+    ----------
+    state : ZhaiState
+        Z, V, A of shape (7,), see the module docstring.
+    """
+
+    def __init__(self, params=None):
+        self.params = params if params is not None else VehicleParams()
+        p = self.params
+        self.mass = np.array([p.m1, p.m2, p.m3, p.mt1, p.mt2, p.mt3, p.mt4])
+        lever_pitch = np.array([-p.l1, p.l2, -p.l1, p.l2])
+        lever_roll = np.array([-p.df, -p.dr, p.df, p.dr])
+        #: (4, 3) map from body (zb, theta, phi) to the corner displacement
+        self.corner_map = np.column_stack([np.ones(4), lever_pitch, lever_roll])
+        self.ksl = np.array([p.ksl1, p.ksl2, p.ksl3, p.ksl4])
+        self.csl = np.array([p.csl1, p.csl2, p.csl3, p.csl4])
+        self.kt = np.array([p.kt1, p.kt2, p.kt3, p.kt4])
+        self.ct = np.array([p.ct1, p.ct2, p.ct3, p.ct4])
+        self.wheel_mass = self.mass[3:]
+        #: contact point offsets from the centre of mass, along x and y (m)
+        self.contact_dx = np.array([p.l1, -p.l2, p.l1, -p.l2])
+        self.contact_dy = lever_roll
+        self.static_wheel_load = self._static_wheel_loads()
+        self.state = ZhaiState(np.zeros(N_DOF), np.zeros(N_DOF), np.zeros(N_DOF))
+
+    # -- kinematics and forces -------------------------------------------------
+    def suspension_extension(self, z):
+        """Extension of the four suspensions (m) for coordinates z (7,)."""
+        return self.corner_map @ z[:3] - z[3:]
+
+    def contact_positions(self, t):
+        """Contact points (x, y) on the plate (m) and their x-speed (m/s) at t (s)."""
+        p = self.params
+        x = p.x0 + p.v * t + self.contact_dx
+        return x, p.y0 + self.contact_dy, np.full(4, p.v)
+
+    def tire_forces(self, zc, vzc, z=None, v=None):
+        """Dynamic tire forces (N, on the pavement, down positive), eq. (1).
+
+        zc, vzc: road surface elevation under each tire (m, up) and its rate (m/s).
+        Defaults to the current state.
+        """
+        z = self.state.z if z is None else z
+        v = self.state.v if v is None else v
+        p = self.params
+        return tire_force(zc - z[3:], vzc - v[3:], self.kt, self.ct, p.beta1)
+
+    def output_forces(self, dynamic_tire_force):
+        """Tire force on the pavement as output: dynamic part, plus the static
+        wheel load when ``static_loads`` is set (N)."""
+        if self.params.static_loads:
+            return dynamic_tire_force + self.static_wheel_load
+        return dynamic_tire_force
+
+    def generalized_forces(self, z, v, dynamic_tire_force):
+        """Right-hand side of eq. (7) as forces (N, N m), shape (7,)."""
+        p = self.params
+        ext = self.suspension_extension(z)
+        ext_rate = self.suspension_extension(v)
+        corner = (suspension_spring_force(ext, self.ksl, p.beta2, p.beta3)
+                  + damper_force(ext_rate, self.csl, p.beta4, p.damper_exponent))
+        body = -self.corner_map.T @ corner
+        wheels = corner + dynamic_tire_force
+        return np.concatenate([body, wheels])
+
+    def acceleration(self, z, v, dynamic_tire_force):
+        """Accelerations (m/s^2, rad/s^2), eq. (7) solved for Z''."""
+        return self.generalized_forces(z, v, dynamic_tire_force) / self.mass
+
+    # -- statics -----------------------------------------------------------
+    def _static_wheel_loads(self):
+        """Static load of each tire on the road (N).
+
+        The body weight is shared by the four suspensions as the linear springs
+        share it (statically indeterminate for four corners, determinate for a
+        vehicle symmetric about its centre line); each tire adds its wheel.
+        """
+        p = self.params
+        k_body = self.corner_map.T @ (self.ksl[:, None] * self.corner_map)
+        body_load = np.array([p.m1 * p.g, 0.0, 0.0])
+        deflection = np.linalg.solve(k_body, body_load)
+        suspension_load = self.ksl * (self.corner_map @ deflection)
+        return suspension_load + self.wheel_mass * p.g
+
+    def static_equilibrium(self, zc):
+        """Coordinates (7,) at rest on a road at elevations zc (m): forces vanish.
+
+        Solved with the full nonlinear force laws (scipy.optimize.root).
+        """
+        zc = np.asarray(zc, dtype=float)
+        zero = np.zeros(N_DOF)
+
+        def residual(z):
+            return self.generalized_forces(z, zero, self.tire_forces(zc, 0.0 * zc, z, zero))
+
+        # a rigid lift of the whole vehicle onto the road is close to the answer
+        z_guess = np.zeros(N_DOF)
+        z_guess[3:] = zc
+        z_guess[:3] = np.linalg.lstsq(self.corner_map, zc, rcond=None)[0]
+        sol = optimize.root(residual, z_guess, tol=1e-14)
+        return sol.x
+
+    # -- time stepping -------------------------------------------------------
+    def start(self, zc, vzc, z=None, v=None):
+        """Set the initial state and the initial acceleration from eq. (7).
+
+        Without ``z``, the vehicle starts at rest in static equilibrium on the
+        road at elevations zc (m). Returns the dynamic tire forces (N).
+        """
+        z = self.static_equilibrium(zc) if z is None else np.asarray(z, float)
+        v = np.zeros(N_DOF) if v is None else np.asarray(v, float)
+        force = self.tire_forces(zc, vzc, z, v)
+        self.state = ZhaiState(z, v, self.acceleration(z, v, force))
+        return force
+
+    def predict(self, dt):
+        """Zhai prediction of Z, V to the end of the step (s)."""
+        self.state.predict(dt)
+
+    def accept(self, zc, vzc):
+        """Finish a step with the road at its end; returns dynamic tire forces (N)."""
+        force = self.tire_forces(zc, vzc)
+        self.state.accept(self.acceleration(self.state.z, self.state.v, force))
+        return force
+
+    def body_acceleration(self):
+        """Vertical acceleration of the body's centre of mass (m/s^2)."""
+        return self.state.a[0]
