@@ -1,0 +1,14 @@
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+DATA = Path(__file__).resolve().parent / "data"
+
+
+@pytest.fixture
+def linear_vehicle_params():
+    """The paper's vehicle with every nonlinearity switched off."""
+    from vehicle_fmu import VehicleParams
+    return VehicleParams(beta1=0.0, beta2=0.0, beta3=0.0, beta4=0.0, damper_exponent=1.0)

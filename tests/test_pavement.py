@@ -1,0 +1,197 @@
+"""The pavement model against closed forms and independent computations."""
+import numpy as np
+import pytest
+from scipy import integrate
+
+from pavement_fmu import Pavement, PavementParams, burgers_relaxation, plate_section
+from vrcommon.integrators import rk4_step
+
+LINEAR = dict(viscoelastic=False, beta5=0.0, beta6=0.0, beta7=0.0)
+
+
+def hand_bending_stiffness(h1, h2, E1, E2, nu1, nu2):
+    """Bonded two-layer plate by the transformed-section (parallel-axis) rule."""
+    q1, q2 = E1 / (1 - nu1 ** 2), E2 / (1 - nu2 ** 2)
+    centroid1, centroid2 = h1 / 2, h1 + h2 / 2
+    z0 = (q1 * h1 * centroid1 + q2 * h2 * centroid2) / (q1 * h1 + q2 * h2)
+    return (q1 * (h1 ** 3 / 12 + h1 * (z0 - centroid1) ** 2)
+            + q2 * (h2 ** 3 / 12 + h2 * (centroid2 - z0) ** 2)), z0
+
+
+def test_composite_bending_stiffness_against_hand_calculation():
+    p = PavementParams()
+    s = plate_section(p.h1, p.h2, p.E1, p.E2, p.nu1, p.nu2, p.rho1, p.rho2)
+    D, z0 = hand_bending_stiffness(p.h1, p.h2, p.E1, p.E2, p.nu1, p.nu2)
+    assert s.bending_stiffness == pytest.approx(D, rel=1e-12)
+    assert s.z0 == pytest.approx(z0, rel=1e-12)
+    # the figures worked out in shared/MODEL_NOTES.md
+    assert s.z0 == pytest.approx(0.1182, abs=1e-4)
+    assert s.bending_stiffness == pytest.approx(3.613e6, rel=1e-3)
+    assert s.rho_h == pytest.approx(651.77)
+    assert s.z0 > p.h1                      # the whole asphalt is above the neutral plane
+
+
+def test_identical_layers_give_the_homogeneous_plate():
+    s = plate_section(0.1, 0.2, 3e9, 3e9, 0.3, 0.3, 1.0, 1.0)
+    assert s.z0 == pytest.approx(0.15)
+    assert s.bending_stiffness == pytest.approx(3e9 * 0.3 ** 3 / (12 * (1 - 0.09)), rel=1e-12)
+
+
+def burgers_relaxation_by_ode(E1, E3, eta2, eta3, t):
+    """Stress under a unit step strain from the spring-dashpot network itself:
+    Maxwell (E1, eta2) in series with Kelvin (E3, eta3). Unknown: the Kelvin
+    element's strain e_k and the Maxwell dashpot's strain e_d; the spring
+    carries sigma = E1 (1 - e_k - e_d)."""
+    def rhs(_t, y):
+        e_k, e_d = y
+        sigma = E1 * (1.0 - e_k - e_d)
+        return [(sigma - E3 * e_k) / eta3, sigma / eta2]
+    sol = integrate.solve_ivp(rhs, (0, t[-1]), [0.0, 0.0], t_eval=t, rtol=1e-11, atol=1e-13,
+                              method="LSODA")
+    return E1 * (1.0 - sol.y[0] - sol.y[1])
+
+
+def test_burgers_relaxation_matches_the_network():
+    p = PavementParams()
+    A, alpha, B, beta = burgers_relaxation(p.E1, p.E3, p.eta2, p.eta3)
+    t = np.linspace(0, 10, 201)
+    closed = A * np.exp(-alpha * t) + B * np.exp(-beta * t)
+    np.testing.assert_allclose(closed, burgers_relaxation_by_ode(p.E1, p.E3, p.eta2, p.eta3, t),
+                               rtol=1e-6, atol=1e-6 * p.E1)
+    assert A + B == pytest.approx(p.E1)
+    # shared/MODEL_NOTES.md: alpha = 0.36454 1/s, A = 1103.5 MPa, beta = 9.8141 1/s
+    assert (alpha, beta) == pytest.approx((0.36454, 9.8141), rel=1e-4)
+    assert (A / 1e6, B / 1e6) == pytest.approx((1103.5, 1296.5), rel=1e-4)
+
+
+def test_internal_variables_reproduce_the_hereditary_integral():
+    """x1 + x2 from eq. (14) by RK4 equals int_0^t E'(t - tau) G(tau) dtau
+    computed by direct quadrature, for a prescribed strain history G."""
+    pav = Pavement(PavementParams(NM=1, NN=1))
+    A, alpha, B, beta = (pav.burgers[k] for k in ("A", "alpha", "B", "beta"))
+    G = lambda t: np.sin(3.0 * t) + 0.5 * t ** 2
+    E_rate = lambda s: -A * alpha * np.exp(-alpha * s) - B * beta * np.exp(-beta * s)
+    dt, t_end = 1e-3, 2.0
+    x = np.zeros((2, 1, 1))
+    for k in range(int(round(t_end / dt))):
+        # RK4 with the strain following its history inside the step
+        x = rk4_step(lambda t, x: pav.internal_rate(x, G(t)), k * dt, x, dt)
+    direct, _ = integrate.quad(lambda tau: E_rate(t_end - tau) * G(tau), 0, t_end,
+                               epsabs=0, epsrel=1e-12, limit=200)
+    assert x.sum() == pytest.approx(direct, rel=1e-8)
+
+
+def series_deflection(p, D, load, x0, y0, x, y, nm, nn):
+    """Static deflection of the simply supported plate on a Winkler foundation
+    under a point load, by the double sine series written out independently."""
+    total = 0.0
+    for m in range(1, nm + 1):
+        for n in range(1, nn + 1):
+            a, b = m * np.pi / p.L, n * np.pi / p.B
+            phi0 = np.sin(a * x0) * np.sin(b * y0)
+            total += 4 * load / (p.L * p.B) * phi0 * np.sin(a * x) * np.sin(b * y) / (
+                D * (a * a + b * b) ** 2 + p.K)
+    return total
+
+
+def test_static_point_load_against_modal_series():
+    """Settle the dynamic model under a constant load (heavy foundation damping)
+    and compare with the series."""
+    p = PavementParams(L=20.0, B=8.0, NM=12, NN=10, C=3e5, **LINEAR)
+    pav = Pavement(p)
+    x, y, load = np.array([7.0, 7, 7, 7]), np.array([3.0, 3, 3, 3]), np.array([2e4, 0, 0, 0])
+    pav.start(np.zeros(4), x, y, static=False)
+    dt = 0.5 * pav.max_stable_step()
+    for _ in range(int(1.5 / dt)):
+        pav.predict(dt)
+        pav.accept(load, x, y)
+    w, _ = pav.deflection(x, y)
+    D = pav.section.bending_stiffness
+    expected = series_deflection(p, D, 2e4, 7.0, 3.0, 7.0, 3.0, 12, 10)
+    assert w[0] == pytest.approx(expected, rel=1e-6)
+    # and the static start solves the same problem directly
+    pav.start(load, x, y)
+    assert pav.deflection(x, y)[0][0] == pytest.approx(expected, rel=1e-12)
+
+
+def test_infinite_plate_limit():
+    """Enough modes approach the infinite plate on a Winkler foundation,
+    w = P / (8 sqrt(K D)) (Timoshenko & Woinowsky-Krieger)."""
+    p = PavementParams(L=30.0, B=30.0, NM=300, NN=300, **LINEAR)
+    pav = Pavement(p)
+    x, y = np.full(4, 15.0), np.full(4, 15.0)
+    pav.start(np.array([1e4, 0, 0, 0]), x, y)
+    w = pav.deflection(x, y)[0][0]
+    closed = 1e4 / (8 * np.sqrt(p.K * pav.section.bending_stiffness))
+    assert 0.97 < w / closed < 1.0
+
+
+def galerkin_force_by_quadrature(p, m, n, U, points=24):
+    """-int (M_x phi_xx + 2 M_xy phi_xy + M_y phi_yy) dA for w = U phi, with
+    the moments integrated numerically over the asphalt's depth from the
+    Leaderman stress (eq. 4 and 8, instantaneous modulus) plus the base,
+    and the Galerkin integral by Gauss quadrature over the plate."""
+    s = plate_section(p.h1, p.h2, p.E1, p.E2, p.nu1, p.nu2, p.rho1, p.rho2)
+    a, b = m * np.pi / p.L, n * np.pi / p.B
+    gx, wx = np.polynomial.legendre.leggauss(points * m)
+    gy, wy = np.polynomial.legendre.leggauss(points * n)
+    gz, wz = np.polynomial.legendre.leggauss(12)
+    X = (gx + 1) * p.L / 2; WX = wx * p.L / 2
+    Y = (gy + 1) * p.B / 2; WY = wy * p.B / 2
+    X, Y = np.meshgrid(X, Y, indexing="ij"); W = np.outer(WX, WY)
+    phi = np.sin(a * X) * np.sin(b * Y)
+    psi = np.cos(a * X) * np.cos(b * Y)
+    wxx, wyy, wxy = -a * a * U * phi, -b * b * U * phi, a * b * U * psi
+    g = lambda e: e + p.beta5 * e ** 2 + p.beta6 * e ** 3
+    Mx = np.zeros_like(X); My = np.zeros_like(X); Mxy = np.zeros_like(X)
+    layers = [(-s.z0, p.h1 - s.z0, p.E1, p.nu1, True), (p.h1 - s.z0, p.h1 + p.h2 - s.z0, p.E2, p.nu2, False)]
+    for top, bottom, E, nu, nonlinear in layers:
+        q, G = E / (1 - nu ** 2), E / (2 * (1 + nu))
+        for zq, wq in zip((gz + 1) * (bottom - top) / 2 + top, wz * (bottom - top) / 2):
+            ex, ey, gam = -zq * wxx, -zq * wyy, -2 * zq * wxy
+            f = g if nonlinear else (lambda e: e)
+            Mx += wq * zq * q * (f(ex) + nu * f(ey))
+            My += wq * zq * q * (f(ey) + nu * f(ex))
+            Mxy += wq * zq * G * f(gam)
+    return -np.sum(W * (Mx * (-a * a * phi) + 2 * Mxy * (a * b * psi) + My * (-b * b * phi)))
+
+
+@pytest.mark.parametrize("m,n", [(1, 1), (3, 1), (2, 3)])
+def test_nonlinear_modal_stiffness_against_quadrature(m, n):
+    """K1, K2, K3 (plate part) of the diagonal Galerkin projection, from the
+    cubic fit of the generalized force computed by quadrature."""
+    p = PavementParams(L=6.0, B=4.0, NM=3, NN=3, beta5=50.0, beta6=400.0, beta7=0.0, K=1e-9)  # no foundation: plate terms alone
+    pav = Pavement(p)
+    U = np.array([-2e-3, -1e-3, 1e-3, 2e-3])
+    Q = [galerkin_force_by_quadrature(p, m, n, u) for u in U]
+    k3, k2, k1, k0 = np.polyfit(U, Q, 3)
+    i, j = m - 1, n - 1
+    assert k1 == pytest.approx(pav.modal_stiffness[i, j], rel=1e-8)
+    scale2 = abs(pav.modal_stiffness[i, j]) / 2e-3
+    assert k2 == pytest.approx(pav.modal_stiffness2[i, j], rel=1e-6, abs=1e-9 * scale2)
+    assert k3 == pytest.approx(pav.modal_stiffness3[i, j], rel=1e-6)
+
+
+def test_contact_evaluation_matches_the_double_sum():
+    p = PavementParams(L=30.0, B=10.0, NM=7, NN=5)
+    pav = Pavement(p)
+    rng = np.random.default_rng(1)
+    U = rng.normal(size=(7, 5))
+    x, y = rng.uniform(0, 30, 4), rng.uniform(0, 10, 4)
+    w, _ = pav.deflection(x, y, U, U)
+    for i in range(4):
+        direct = sum(U[m, n] * np.sin((m + 1) * np.pi * x[i] / 30) * np.sin((n + 1) * np.pi * y[i] / 10)
+                     for m in range(7) for n in range(5))
+        assert w[i] == pytest.approx(direct, rel=1e-12)
+    F = rng.normal(size=4)
+    R = pav.modal_load(F, x, y)
+    m, n = 3, 2
+    assert R[m, n] == pytest.approx(sum(F[i] * np.sin((m + 1) * np.pi * x[i] / 30)
+                                        * np.sin((n + 1) * np.pi * y[i] / 10) for i in range(4)))
+
+
+def test_load_off_the_plate_is_an_error():
+    from vrcommon.errors import SimulationError
+    pav = Pavement(PavementParams(NM=4, NN=4))
+    with pytest.raises(SimulationError, match="tire 2 .* off the plate"):
+        pav.mode_shapes(np.array([10.0, 700.0, 10, 10]), np.full(4, 5.0))
