@@ -15,6 +15,7 @@ import numpy as np
 from vrcommon.errors import ParameterError, SimulationError
 from vehicle_fmu import Vehicle
 from pavement_fmu import Pavement
+from .coupling import consistent_start
 from .results import Recorder, responses
 
 
@@ -27,7 +28,7 @@ def check_step(pavement, dt, what="dt"):
                              f"{limit:.6g} s (NM={pavement.params.NM}, NN={pavement.params.NN})")
 
 
-def preroll_vehicle(vehicle, pavement, duration, dt):
+def preroll_vehicle(vehicle, road, duration, dt):
     """Run the vehicle alone on the rigid rough road over [-duration, 0] (s).
 
     It starts at rest in static equilibrium on the road and arrives at t = 0
@@ -38,11 +39,11 @@ def preroll_vehicle(vehicle, pavement, duration, dt):
     steps = int(round(duration / dt))
     t_start = -steps * dt
     x, _, vx = vehicle.contact_positions(t_start)
-    vehicle.start(*pavement.rigid_surface(x, vx))
+    vehicle.start(*road.rigid_surface(x, vx))
     for k in range(1, steps + 1):
         vehicle.predict(dt)
         x, _, vx = vehicle.contact_positions(t_start + k * dt)
-        vehicle.accept(*pavement.rigid_surface(x, vx))
+        vehicle.accept(*road.rigid_surface(x, vx))
     return vehicle.state.z.copy(), vehicle.state.v.copy()
 
 
@@ -73,19 +74,29 @@ class ReferenceSolver:
         """Initial state (docs/MODEL.md, "Start of a run"): the vehicle in the
         state its pre-roll on the rigid road ends in (or at rest in static
         equilibrium on the road when preroll = 0), the pavement at rest in
-        static equilibrium under the resulting tire forces, accelerations from
-        the equations of motion."""
+        static equilibrium under the tire forces, the two made consistent by
+        the start-up loop of master.coupling; accelerations from the equations
+        of motion."""
         veh, pav = self.vehicle, self.pavement
         x, y, vx = veh.contact_positions(0.0)
         z = v = None
         if self.config.simulation.preroll > 0:
-            z, v = preroll_vehicle(veh, pav, self.config.simulation.preroll, self.dt)
-        r, r_rate = pav.rigid_surface(x, vx)
-        force = veh.output_forces(veh.start(r, r_rate, z, v))
-        pav.start(force, x, y)
-        self.zc, vzc, self.w = pav.contact(x, y, vx)
-        self.force = veh.output_forces(veh.start(self.zc, vzc, z, v))
-        pav.accept_initial(self.force, x, y)
+            z, v = preroll_vehicle(veh, pav.road, self.config.simulation.preroll, self.dt)
+
+        def vehicle_forces(zc, vzc):
+            self.zc = zc
+            self.force = veh.output_forces(veh.start(zc, vzc, z, v))
+            return self.force
+
+        def pavement_surface(force):
+            if force is None:
+                self.w = np.zeros(4)
+                return pav.road.rigid_surface(x, vx)
+            pav.start(force, x, y)
+            zc, vzc, self.w = pav.contact(x, y, vx)
+            return zc, vzc
+
+        consistent_start(vehicle_forces, pavement_surface)
 
     def step(self):
         """Advance the coupled system by one time step dt."""

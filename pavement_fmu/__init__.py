@@ -8,5 +8,6 @@ equations of motion, the road roughness and the state.
 from .params import PavementParams
 from .plate import PlateSection, burgers_relaxation, plate_section
 from .model import Pavement
+from .road import RoadProfile
 
-__all__ = ["PavementParams", "PlateSection", "burgers_relaxation", "plate_section", "Pavement"]
+__all__ = ["PavementParams", "PlateSection", "burgers_relaxation", "plate_section", "Pavement", "RoadProfile"]

@@ -18,6 +18,7 @@ from vrcommon.errors import SimulationError
 from vrcommon.integrators import ZhaiState, rk4_affine_coefficients, zhai_stability_limit
 from .params import PavementParams
 from .plate import burgers_relaxation, plate_section
+from .road import RoadProfile
 
 
 def _odd_sine_cube_integral(k, length):
@@ -35,6 +36,7 @@ class Pavement:
 
     def __init__(self, params=None):
         self.params = p = params if params is not None else PavementParams()
+        self.road = RoadProfile.from_params(p)
         self.section = s = plate_section(p.h1, p.h2, p.E1, p.E2, p.nu1, p.nu2, p.rho1, p.rho2)
         m = np.arange(1, p.NM + 1)
         n = np.arange(1, p.NN + 1)
@@ -92,30 +94,6 @@ class Pavement:
         zeta = self.modal_damping / (2.0 * self.modal_mass * omega_max)
         return zhai_stability_limit(zeta) / omega_max
 
-    # -- road surface --------------------------------------------------------
-    def _roughness_positions(self, x):
-        """Where each tire samples the road profile (m), see ``paper_phase``."""
-        if not self.params.paper_phase:
-            return x
-        xs = np.array(x, dtype=float)
-        xs[[1, 3]] = 2.0 * x[[0, 2]] - x[[1, 3]]
-        return xs
-
-    def roughness(self, x):
-        """Road profile r(x) = A_r sin(2 pi x / L0) (m, up) at the tires."""
-        p = self.params
-        return p.A_r * np.sin(2.0 * np.pi * self._roughness_positions(x) / p.L0)
-
-    def roughness_slope(self, x):
-        """dr/dx at the tires (1)."""
-        p = self.params
-        k = 2.0 * np.pi / p.L0
-        return p.A_r * k * np.cos(k * self._roughness_positions(x))
-
-    def rigid_surface(self, x, vx):
-        """Road surface of the undeformed road at the tires: r (m) and dr/dt (m/s)."""
-        return self.roughness(x), self.roughness_slope(x) * np.asarray(vx, dtype=float)
-
     # -- shapes ----------------------------------------------------------------
     def mode_shapes(self, x, y):
         """sin(a_m x_i), shape (4, NM), and sin(b_n y_i), shape (4, NN)."""
@@ -155,7 +133,7 @@ class Pavement:
         paper (the convective term w_x vx is left out, see docs/MODEL.md).
         """
         w, w_rate = self.deflection(x, y)
-        r, r_rate = self.rigid_surface(x, vx)
+        r, r_rate = self.road.rigid_surface(x, vx)
         return r - w, r_rate - w_rate, w
 
     # -- modal dynamics --------------------------------------------------------
@@ -225,12 +203,6 @@ class Pavement:
         """Finish a step with the tire forces (N) at (x, y) (m) at its end."""
         load = self.modal_load(force, x, y)
         self.state.accept(self.acceleration(self.state.z, self.state.v, self.internal, load))
-
-    def accept_initial(self, force, x, y):
-        """Recompute the initial acceleration under the tire forces (N) at t = 0,
-        without advancing the step history."""
-        load = self.modal_load(force, x, y)
-        self.state.a = self.acceleration(self.state.z, self.state.v, self.internal, load)
 
     def get_state(self):
         return dict(zhai=self.state.get_state(), internal=self.internal.copy())

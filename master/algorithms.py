@@ -1,0 +1,247 @@
+"""Co-simulation algorithms over a set of slaves (after OSP libcosim's
+``algorithm``: an algorithm steps slaves it sees only through set/get,
+do_step and state; observers are apart).
+
+Call order: ``initialize()`` once, after every slave has left initialization
+mode; then ``do_step(n)`` advances the system from t_n = n H to t_{n+1}.
+Every ``do_step`` returns a :class:`StepReport`.
+
+Input semantics of this project's FMUs (README, "Step semantics"): an input
+set before ``doStep(t, H)`` is the value at the end of the step, t + H. So
+each algorithm sets, per input, its best estimate of the source output at
+t_{n+1}: extrapolated (Jacobi), freshly computed (Gauss-Seidel, for slaves
+already stepped), or iterated to a fixed point (iterative).
+"""
+from dataclasses import dataclass
+
+import numpy as np
+
+from vrcommon.errors import ParameterError, SimulationError
+
+#: extrapolation to t_{n+1} from y_n, y_{n-1}, y_{n-2} (uniform step): the
+#: Lagrange polynomial of that order through the newest points
+EXTRAPOLATION_WEIGHTS = {0: (1.0,), 1: (2.0, -1.0), 2: (3.0, -3.0, 1.0)}
+
+
+@dataclass(frozen=True)
+class StepReport:
+    converged: bool = True
+    iterations: int = 1
+    mismatch: float = 0.0          #: largest scaled input/output disagreement left
+
+
+class Extrapolator:
+    """History of a vector of exchanged values at communication points."""
+
+    def __init__(self, order):
+        if order not in EXTRAPOLATION_WEIGHTS:
+            raise ParameterError(f"extrapolation order {order!r} is out of range: must be 0, 1 or 2")
+        self.order = order
+        self.history = []
+
+    def push(self, values):
+        self.history.insert(0, np.array(values, dtype=float))
+        del self.history[self.order + 1:]
+
+    def predict(self):
+        """Estimate at the next communication point; lower order while the
+        history is short."""
+        weights = EXTRAPOLATION_WEIGHTS[min(self.order, len(self.history) - 1)]
+        return sum(w * y for w, y in zip(weights, self.history))
+
+    def get_state(self):
+        return [h.copy() for h in self.history]
+
+    def set_state(self, history):
+        self.history = [h.copy() for h in history]
+
+
+class Algorithm:
+    """Shared plumbing: connections grouped by source and target slave.
+
+    Parameters
+    ----------
+    slaves : dict name -> slave
+    connections : iterable of master.coupling.Connection
+    step : float, communication step H (s)
+    extrapolation : 0, 1 or 2
+    """
+
+    name = "base"
+
+    def __init__(self, slaves, connections, step, extrapolation=0):
+        if not step > 0:
+            raise ParameterError(f"parameter step={step!r} is out of range: must be > 0 s")
+        self.slaves = dict(slaves)
+        self.connections = tuple(connections)
+        self.step = float(step)
+        self.extrapolation = extrapolation
+        self.outputs_of = {name: [] for name in self.slaves}     # source -> output names
+        self.inputs_of = {name: [] for name in self.slaves}      # target -> connections
+        for c in self.connections:
+            for side in (c.source, c.target):
+                if side not in self.slaves:
+                    raise ParameterError(f"connection {c} names an unknown slave {side!r}")
+            if c.output not in self.outputs_of[c.source]:
+                self.outputs_of[c.source].append(c.output)
+            self.inputs_of[c.target].append(c)
+        self.extrapolators = {name: Extrapolator(extrapolation) for name in self.slaves}
+        self.latest = {}
+
+    def time(self, n):
+        return n * self.step
+
+    def _read(self, name):
+        values = np.asarray(self.slaves[name].get_outputs(self.outputs_of[name]), dtype=float)
+        if not np.all(np.isfinite(values)):
+            bad = self.outputs_of[name][int(np.flatnonzero(~np.isfinite(values))[0])]
+            raise SimulationError(f"{name}: output {bad} is not finite", None)
+        self.latest[name] = dict(zip(self.outputs_of[name], values))
+        return values
+
+    def initialize(self):
+        for name in self.slaves:
+            self.extrapolators[name].push(self._read(name))
+
+    def _inputs_for(self, target, source_values):
+        """{input: value} for ``target`` from {source: {output: value}}."""
+        return {c.input: source_values[c.source][c.output] for c in self.inputs_of[target]}
+
+    def _predicted(self):
+        out = {}
+        for name in self.slaves:
+            values = self.extrapolators[name].predict()
+            out[name] = dict(zip(self.outputs_of[name], values))
+        return out
+
+    def _finish(self):
+        for name in self.slaves:
+            self.extrapolators[name].push([self.latest[name][o] for o in self.outputs_of[name]])
+
+    def do_step(self, n):
+        raise NotImplementedError
+
+
+class JacobiAlgorithm(Algorithm):
+    """Every slave gets extrapolated inputs and all step in parallel."""
+
+    name = "jacobi"
+
+    def do_step(self, n):
+        predicted = self._predicted()
+        for name, slave in self.slaves.items():
+            slave.set_inputs(self._inputs_for(name, predicted))
+        for slave in self.slaves.values():
+            slave.do_step(self.time(n), self.step)
+        for name in self.slaves:
+            self._read(name)
+        self._finish()
+        return StepReport()
+
+
+class GaussSeidelAlgorithm(Algorithm):
+    """Slaves step one after the other; a slave stepped later in the macro
+    step gets the new outputs of those stepped before it."""
+
+    name = "gauss-seidel"
+
+    def __init__(self, slaves, connections, step, extrapolation=0, order=None):
+        super().__init__(slaves, connections, step, extrapolation)
+        self.order = list(order) if order is not None else list(self.slaves)
+        if sorted(self.order) != sorted(self.slaves):
+            raise ParameterError(f"Gauss-Seidel order {self.order} must name each slave once "
+                                 f"({', '.join(self.slaves)})")
+
+    def do_step(self, n):
+        values = self._predicted()
+        for name in self.order:
+            slave = self.slaves[name]
+            slave.set_inputs(self._inputs_for(name, values))
+            slave.do_step(self.time(n), self.step)
+            self._read(name)
+            values[name] = self.latest[name]
+        self._finish()
+        return StepReport()
+
+
+class IterativeAlgorithm(Algorithm):
+    """Strong coupling: repeat the step, rolling every slave back with its
+    FMU state, until the exchanged values agree.
+
+    Converged when, for every exchanged value, |y - u| <= tolerance * s with
+    s the largest |y| of that value seen so far (floored at ``floor``). When
+    ``max_iterations`` is hit, the step fails with a SimulationError that
+    names the time, the iteration count and the worst variable.
+    """
+
+    name = "iterative"
+
+    def __init__(self, slaves, connections, step, extrapolation=1, tolerance=1e-10,
+                 max_iterations=20, floor=1e-12):
+        super().__init__(slaves, connections, step, extrapolation)
+        if not tolerance > 0:
+            raise ParameterError(f"parameter tolerance={tolerance!r}: must be > 0")
+        if int(max_iterations) < 1:
+            raise ParameterError(f"parameter max_iterations={max_iterations!r}: must be >= 1")
+        self.tolerance = float(tolerance)
+        self.max_iterations = int(max_iterations)
+        self.floor = floor
+        self.scale = {}
+
+    def initialize(self):
+        super().initialize()
+        self._update_scale()
+
+    def _update_scale(self):
+        for name, values in self.latest.items():
+            for output, value in values.items():
+                key = (name, output)
+                self.scale[key] = max(self.scale.get(key, self.floor), abs(value))
+
+    def do_step(self, n):
+        t = self.time(n)
+        states = {name: slave.get_state() for name, slave in self.slaves.items()}
+        try:
+            guess = self._predicted()
+            for iteration in range(1, self.max_iterations + 1):
+                for name, slave in self.slaves.items():
+                    slave.set_inputs(self._inputs_for(name, guess))
+                for slave in self.slaves.values():
+                    slave.do_step(t, self.step)
+                for name in self.slaves:
+                    self._read(name)
+                worst, where = 0.0, None
+                for name, values in self.latest.items():
+                    for output, value in values.items():
+                        scale = max(self.scale.get((name, output), self.floor), abs(value))
+                        err = abs(value - guess[name][output]) / scale
+                        if err > worst:
+                            worst, where = err, f"{name}.{output}"
+                if worst <= self.tolerance:
+                    self._update_scale()
+                    self._finish()
+                    return StepReport(True, iteration, worst)
+                guess = {name: dict(values) for name, values in self.latest.items()}
+                if iteration < self.max_iterations:
+                    for name, slave in self.slaves.items():
+                        slave.set_state(states[name])
+            raise SimulationError(
+                f"iterative coupling did not converge at t = {t:.6g} s after "
+                f"{self.max_iterations} iterations: largest relative mismatch {worst:.3g} in "
+                f"{where} (tolerance {self.tolerance:g})", t)
+        finally:
+            for name, slave in self.slaves.items():
+                slave.free_state(states[name])
+
+
+ALGORITHMS = {cls.name: cls for cls in (JacobiAlgorithm, GaussSeidelAlgorithm, IterativeAlgorithm)}
+
+
+def make_algorithm(name, slaves, connections, step, extrapolation=None, **options):
+    """Construct an algorithm by name ('jacobi', 'gauss-seidel', 'iterative')."""
+    if name not in ALGORITHMS:
+        raise ParameterError(f"unknown algorithm {name!r} (known: {', '.join(ALGORITHMS)})")
+    kwargs = dict(options)
+    if extrapolation is not None:
+        kwargs["extrapolation"] = extrapolation
+    return ALGORITHMS[name](slaves, connections, step, **kwargs)

@@ -1,0 +1,62 @@
+"""What the vehicle and the pavement exchange, and how a coupled start is
+made consistent. Shared by the reference solver and the co-simulation."""
+from dataclasses import dataclass
+
+import numpy as np
+
+from vrcommon.errors import SimulationError
+
+TIRES = (1, 2, 3, 4)
+VEHICLE_TO_PAVEMENT = ([f"Ft{i}" for i in TIRES] + [f"xt{i}" for i in TIRES]
+                       + [f"yt{i}" for i in TIRES] + [f"vxt{i}" for i in TIRES])
+PAVEMENT_TO_VEHICLE = [f"zc{i}" for i in TIRES] + [f"vzc{i}" for i in TIRES]
+POSITIONS = VEHICLE_TO_PAVEMENT[4:]
+FORCES = VEHICLE_TO_PAVEMENT[:4]
+
+#: the start-up fixed point (tire forces <-> contact elevations) is iterated
+#: until the forces change by less than this (relative, N floor)
+INIT_RTOL = 1e-13
+INIT_ATOL_N = 1e-9
+INIT_MAX_ITERATIONS = 50
+
+
+@dataclass(frozen=True)
+class Connection:
+    """Output ``output`` of slave ``source`` feeds input ``input`` of ``target``."""
+    source: str
+    output: str
+    target: str
+    input: str
+
+
+#: vehicle <-> pavement, same variable names on both sides
+CONNECTIONS = tuple([Connection("vehicle", n, "pavement", n) for n in VEHICLE_TO_PAVEMENT]
+                    + [Connection("pavement", n, "vehicle", n) for n in PAVEMENT_TO_VEHICLE])
+
+
+def start_forces_converged(new, old):
+    """True when two successive start-up tire forces (N) agree."""
+    new, old = np.asarray(new), np.asarray(old)
+    return bool(np.all(np.abs(new - old) <= INIT_RTOL * np.abs(new).max() + INIT_ATOL_N))
+
+
+def consistent_start(vehicle_forces, pavement_surface):
+    """Solve the start-up loop: tire forces depend on the road surface, the
+    surface (deflection) on the forces.
+
+    vehicle_forces(zc, vzc) -> forces (N); pavement_surface(forces) -> (zc, vzc)
+    with forces=None meaning the undeformed road. Returns the number of
+    iterations. Both callables keep their own state; on return the pavement
+    was last set with forces F_{k-1} and the vehicle with the surface under
+    them, producing F_k, and F_k agrees with F_{k-1}.
+    """
+    zc, vzc = pavement_surface(None)
+    old = None
+    for k in range(1, INIT_MAX_ITERATIONS + 1):
+        new = vehicle_forces(zc, vzc)
+        if old is not None and start_forces_converged(new, old):
+            return k
+        old = new
+        zc, vzc = pavement_surface(new)
+    raise SimulationError(f"the coupled start did not converge in {INIT_MAX_ITERATIONS} "
+                          f"iterations (tire forces {np.asarray(new)} N)", 0.0)

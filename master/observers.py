@@ -1,0 +1,25 @@
+"""Observers: called by the run loop at every communication point, apart
+from the algorithms (they read slaves, never step them)."""
+from .results import COLUMNS, Recorder
+
+#: where each recorded column comes from
+COLUMN_SOURCE = {name: ("pavement" if name[:1] == "w" or name.startswith("zc") else "vehicle")
+                 for name in COLUMNS if name != "time"}
+
+
+class RecordingObserver:
+    """Records COLUMNS (the reference solver's columns) from the slaves."""
+
+    def __init__(self, capacity):
+        self.recorder = Recorder(capacity)
+        self._names = {src: [c for c in COLUMNS[1:] if COLUMN_SOURCE[c] == src]
+                       for src in ("vehicle", "pavement")}
+
+    def observe(self, t, slaves):
+        row = {"time": t}
+        for source, names in self._names.items():
+            row.update(zip(names, slaves[source].get_outputs(names)))
+        self.recorder.append(**row)
+
+    def rows(self):
+        return self.recorder.rows()

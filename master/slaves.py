@@ -1,0 +1,140 @@
+"""Slaves as the algorithms see them, and the fmpy-backed FMU slave.
+
+An algorithm touches a slave only through this interface (after OSP
+libcosim's ``slave``): ``set_inputs``, ``get_outputs``, ``do_step``,
+``get_state``/``set_state``/``free_state``, and ``name``. :class:`FMUSlave`
+implements it over fmpy's ``FMU2Slave`` and turns every failed FMI call into a
+:class:`SimulationError` that names the FMU, the function and the time; FMU
+log messages go to Python logging under ``vrcosim.fmu.<name>``.
+"""
+import logging
+import shutil
+import tempfile
+
+from fmpy import extract, read_model_description
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+from fmpy import calloc, free
+
+from vrcommon.errors import ParameterError, SimulationError
+
+_STATUS_LEVEL = {0: logging.DEBUG, 1: logging.WARNING, 2: logging.WARNING, 3: logging.ERROR,
+                 4: logging.CRITICAL, 5: logging.INFO}
+
+
+class FMUSlave:
+    """One instance of an FMI 2.0 co-simulation FMU.
+
+    Parameters
+    ----------
+    path : str or Path, the .fmu file
+    name : str, instance name used in messages and logging
+    """
+
+    def __init__(self, path, name):
+        self.name = name
+        self.path = str(path)
+        self.time = 0.0
+        self.messages = []            # (category, status, text) of every log call
+        self.model_description = read_model_description(self.path)
+        self.variables = {v.name: v for v in self.model_description.modelVariables}
+        self._unzipdir = extract(self.path, tempfile.mkdtemp(prefix=f"vrcosim-{name}-"))
+        md = self.model_description
+        self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=self._unzipdir,
+                             modelIdentifier=md.coSimulation.modelIdentifier,
+                             instanceName=name)
+        self._log = logging.getLogger(f"vrcosim.fmu.{name}")
+        self._callbacks = fmi2CallbackFunctions()
+        self._callbacks.logger = fmi2CallbackLoggerTYPE(self._on_log)
+        self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        self._call("instantiate", callbacks=self._callbacks, loggingOn=True)
+        self._vr_cache = {}
+
+    # -- errors and logging ------------------------------------------------------
+    def _on_log(self, _env, _instance, status, category, message):
+        text = message.decode("utf-8", "replace") if message else ""
+        cat = category.decode("utf-8", "replace") if category else ""
+        self.messages.append((cat, status, text))
+        self._log.log(_STATUS_LEVEL.get(status, logging.INFO), "[%s] %s", cat, text)
+
+    def last_error(self):
+        """Text of the FMU's last error-level log message, or ''."""
+        for _cat, status, text in reversed(self.messages):
+            if status >= 3:
+                return text
+        return ""
+
+    def _call(self, function, *args, **kwargs):
+        try:
+            return getattr(self.fmu, function)(*args, **kwargs)
+        except FMICallException as exc:
+            detail = self.last_error()
+            raise SimulationError(f"{self.name}: {function} failed at t = {self.time:.6g} s"
+                                  + (f": {detail}" if detail else f" ({exc})"), self.time) from None
+
+    # -- set-up ---------------------------------------------------------------------
+    def _refs(self, names):
+        key = tuple(names)
+        if key not in self._vr_cache:
+            try:
+                self._vr_cache[key] = [self.variables[n].valueReference for n in names]
+            except KeyError as exc:
+                raise ParameterError(f"{self.name} has no variable {exc.args[0]!r}") from None
+        return self._vr_cache[key]
+
+    def set_values(self, values):
+        """Set parameters or inputs by name, each with its FMI type."""
+        by_type = {"Real": ({}, "setReal"), "Integer": ({}, "setInteger"),
+                   "Boolean": ({}, "setBoolean")}
+        for name, value in values.items():
+            if name not in self.variables:
+                raise ParameterError(f"{self.name} has no variable {name!r}")
+            by_type[self.variables[name].type][0][name] = value
+        for group, setter in by_type.values():
+            if group:
+                kind = {"setReal": float, "setInteger": int, "setBoolean": bool}[setter]
+                self._call(setter, self._refs(list(group)), [kind(v) for v in group.values()])
+
+    def enter_initialization(self, parameters, start_time=0.0, stop_time=None):
+        self.time = start_time
+        self._call("setupExperiment", startTime=start_time, stopTime=stop_time)
+        self.set_values(parameters)
+        self._call("enterInitializationMode")
+
+    def exit_initialization(self):
+        self._call("exitInitializationMode")
+
+    # -- the slave interface ----------------------------------------------------------
+    def set_inputs(self, values):
+        names = list(values)
+        self._call("setReal", self._refs(names), [float(values[n]) for n in names])
+
+    def get_outputs(self, names):
+        return self._call("getReal", self._refs(names))
+
+    def do_step(self, t, h):
+        self.time = t
+        self._call("doStep", t, h)
+        self.time = t + h
+
+    def get_state(self):
+        return self._call("getFMUstate"), self.time
+
+    def set_state(self, state):
+        fmu_state, self.time = state
+        self._call("setFMUstate", fmu_state)
+
+    def free_state(self, state):
+        self._call("freeFMUstate", state[0])
+
+    def close(self):
+        try:
+            self.fmu.terminate()
+        except Exception:       # already failed; freeing still matters
+            pass
+        try:
+            self.fmu.freeInstance()
+        finally:
+            shutil.rmtree(self._unzipdir, ignore_errors=True)
