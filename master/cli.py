@@ -54,7 +54,79 @@ def cmd_reference(args):
     return 0
 
 
-COMMANDS = {"reference": cmd_reference}
+def _cosim_options(args):
+    options = {}
+    if getattr(args, "order", None):
+        options["order"] = [name.strip() for name in args.order.split(",")]
+    if getattr(args, "tolerance", None) is not None:
+        options["tolerance"] = args.tolerance
+    if getattr(args, "max_iterations", None) is not None:
+        options["max_iterations"] = args.max_iterations
+    return options
+
+
+def cmd_run(args):
+    from .cosim import run_cosim
+    from .results import write_csv
+    config = _config(args)
+    try:
+        rows, summary = run_cosim(config, args.algorithm, args.step, args.extrapolation,
+                                  fmu_dir=args.fmu_dir, **_cosim_options(args))
+    except SimulationError as exc:
+        partial = getattr(exc, "rows", None)
+        if partial is not None and len(partial):
+            path = args.out or "cosim-partial.csv"
+            write_csv(path, partial)
+            exc.args = (f"{exc.args[0]} ({len(partial)} rows recorded up to "
+                        f"t = {partial['time'][-1]:.6g} s written to {path})",)
+        raise
+    _report(args, rows, summary, f"co-simulation ({summary['algorithm']}, H = "
+                                 f"{summary['step']:g} s)")
+    return 0
+
+
+def cmd_compare(args):
+    from .cosim import run_cosim
+    from .reference import run_reference
+    config = _config(args)
+    _, ref = run_reference(config)
+    _, cos = run_cosim(config, args.algorithm, args.step, args.extrapolation,
+                       fmu_dir=args.fmu_dir)
+    print(f"{'':24s} {'MA1 (m/s^2)':>12s} {'MZr (mm)':>12s} {'wall (s)':>9s}")
+    print(f"{'reference':24s} {ref['MA1']:12.6g} {ref['MZr']:12.6g} {ref['wall_s']:9.2f}")
+    label = f"{cos['algorithm']} (H={cos['step']:g} s)"
+    print(f"{label:24s} {cos['MA1']:12.6g} {cos['MZr']:12.6g} {cos['wall_s']:9.2f}")
+    print(f"relative difference: MA1 {abs(cos['MA1'] - ref['MA1']) / ref['MA1']:.2e}, "
+          f"MZr {abs(cos['MZr'] - ref['MZr']) / ref['MZr']:.2e}; "
+          f"wall ratio co-sim/reference {cos['wall_s'] / ref['wall_s']:.2f}")
+    if args.json:
+        print(json.dumps(dict(reference=ref, cosim=cos)))
+    return 0
+
+
+def cmd_verify(args):
+    from .verify import format_table, verify
+    config = _config(args)
+    multiples = [int(m) for m in args.multiples.split(",")]
+    result = verify(config, multiples, fmu_dir=args.fmu_dir,
+                    progress=None if args.json else lambda e: print(
+                        f"  {e['algorithm']} ext {e['extrapolation']} H={e['step']:g}: "
+                        f"err ab {e['ab']:.2e}", file=sys.stderr, flush=True))
+    print(format_table(result))
+    if args.json:
+        print(json.dumps(result))
+    return 0
+
+
+def cmd_build(args):
+    from .build import build_fmus
+    for path in build_fmus(args.out):
+        print(path)
+    return 0
+
+
+COMMANDS = {"reference": cmd_reference, "run": cmd_run, "compare": cmd_compare,
+            "verify": cmd_verify, "build": cmd_build}
 
 
 def build_parser():
@@ -63,6 +135,38 @@ def build_parser():
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("reference", help="run the paper's monolithic coupled solver")
     _add_config_args(p)
+
+    def cosim_args(p):
+        p.add_argument("--algorithm", default="jacobi",
+                       choices=["jacobi", "gauss-seidel", "iterative"])
+        p.add_argument("--step", type=float, metavar="H",
+                       help="communication step (s); default: the reference dt")
+        p.add_argument("--extrapolation", type=int, choices=[0, 1, 2],
+                       help="input extrapolation order (default 0; iterative: first guess, 1)")
+        p.add_argument("--fmu-dir", metavar="DIR", help="where the FMUs are (built if missing)")
+
+    p = sub.add_parser("run", help="co-simulate Vehicle.fmu and Pavement.fmu with fmpy")
+    _add_config_args(p, dt=False)
+    cosim_args(p)
+    p.add_argument("--order", metavar="A,B", help="Gauss-Seidel order, e.g. pavement,vehicle")
+    p.add_argument("--tolerance", type=float, help="iterative: relative tolerance (1e-10)")
+    p.add_argument("--max-iterations", type=int, help="iterative: iteration cap (20)")
+
+    p = sub.add_parser("compare", help="reference and co-simulation side by side")
+    _add_config_args(p, dt=False)
+    cosim_args(p)
+
+    p = sub.add_parser("verify", help="coupling error of every scheme against the reference")
+    p.add_argument("--config", metavar="FILE.toml")
+    p.add_argument("--set", dest="overrides", metavar="NAME=VALUE", action="append", default=[])
+    p.add_argument("--duration", type=float, default=0.5, metavar="S",
+                   help="simulated time (s, default 0.5)")
+    p.add_argument("--multiples", default="8,4,2,1", help="H as multiples of dt")
+    p.add_argument("--fmu-dir", metavar="DIR")
+    p.add_argument("--json", action="store_true")
+
+    p = sub.add_parser("build", help="build Vehicle.fmu and Pavement.fmu")
+    p.add_argument("--out", default="build/fmus", metavar="DIR")
     return parser
 
 

@@ -77,3 +77,12 @@ def test_user_toml_overrides_the_paper(tmp_path):
     cfg = load_config(user, ["NN=3"])
     assert (cfg.vehicle.m1, cfg.pavement.NM, cfg.pavement.NN) == (20000.0, 10, 3)
     assert cfg.pavement.E1 == 2400e6
+
+
+def test_dataclass_defaults_are_the_shipped_paper_config():
+    """An FMU used alone gets the dataclass defaults, the CLI the TOML: one set."""
+    import dataclasses
+    from master.config import Config, SECTIONS, load_config
+    cfg = load_config()
+    for section, cls in SECTIONS.items():
+        assert dataclasses.asdict(getattr(cfg, section)) == dataclasses.asdict(cls()), section
