@@ -1,0 +1,401 @@
+"""What the Vehicle and Pavement slaves share: parameters registered from the
+dataclass metadata, four-tire signal groups, the communication step, the FMU
+state, error reporting and the modelDescription details pythonfmu 0.7.0 does
+not write (units, UnitDefinitions, output dependencies, InitialUnknowns).
+
+Step semantics (both slaves): an input set before ``doStep(t, H)`` is the
+input's value at the END of the step, t + H. The slave takes
+k = ceil(H/step - 1e-9) equal sub-steps h = H/k and feeds sub-step j the input
+interpolated linearly between its value at the previous communication point
+(remembered, part of the FMU state) and the new one; with H = step this is
+exactly one step of master/reference.py's ReferenceSolver. Time inside the slave
+is t_base + n*h from integer counters.
+
+The model starts (Vehicle.start / Pavement.start with the inputs at the start
+time) at exitInitializationMode, and also when an output is read in
+initialization mode, so a master can run a coupled start-up loop there
+(set inputs, read outputs) before leaving it; a start is redone only when a
+parameter or an input changed.
+
+Errors: doStep never raises (pythonfmu 0.7.0 turns any Python exception into
+fmi2Fatal): it logs the time and the cause at fmi2Error and returns
+fmi2Discard. exitInitializationMode (and an output read in initialization
+mode, and setFMUstate) ignore a return value in pythonfmu 0.7.0, so a failure
+there is an exception, returned as fmi2Fatal with the exception's message in
+the log; see ModelSlave._raise_to_host for what keeps the host alive after it.
+pythonfmu 0.7.0 forwards log messages only to an instance created with
+loggingOn = true.
+"""
+import ctypes
+import dataclasses
+import math
+import pickle
+from dataclasses import dataclass
+from xml.etree.ElementTree import Element, SubElement
+
+import numpy as np
+from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
+from pythonfmu.enums import Fmi2Status
+
+from vrcommon.errors import SimulationError, VrcosimError
+from vrcommon.params import describe_range, field_specs, spec, validate
+
+TIRES = 4
+#: relative slack in H/step so a step size a rounding error above a multiple
+#: of ``step`` does not cost an extra sub-step
+SUBSTEP_SLACK = 1e-9
+#: doStep's currentCommunicationPoint may differ from the slave's own time by
+#: this much, relative to max(|t|, H): masters that accumulate t += H drift
+TIME_SLACK = 1e-9
+
+#: SI base-unit exponents of every unit the slaves use (FMI 2.0 <BaseUnit>).
+#: None: the damper law's exponent p is a parameter, so there is no fixed base
+#: unit; the unit is declared without <BaseUnit>.
+BASE_UNITS = {
+    "1": {}, "s": dict(s=1), "m": dict(m=1), "rad": dict(rad=1), "kg": dict(kg=1),
+    "m/s": dict(m=1, s=-1), "m/s2": dict(m=1, s=-2), "rad/s": dict(rad=1, s=-1),
+    "kg.m2": dict(kg=1, m=2), "kg/m3": dict(kg=1, m=-3), "1/m": dict(m=-1),
+    "1/m2": dict(m=-2), "N": dict(kg=1, m=1, s=-2), "N/m": dict(kg=1, s=-2),
+    "N.s/m": dict(kg=1, s=-1), "N/m3": dict(kg=1, m=-2, s=-2),
+    "N.s/m3": dict(kg=1, m=-2, s=-1), "Pa": dict(kg=1, m=-1, s=-2),
+    "Pa.s": dict(kg=1, m=-1, s=-1), "N.(s/m)^p": None,
+}
+
+
+@dataclass(frozen=True)
+class StepParams:
+    #: default: master/data/paper.toml's simulation.dt (tests/test_fmu_build.py
+    #: keeps the two equal; the FMUs do not carry master)
+    step: float = spec(2.0e-4, "s", "internal integration step; a communication step H is "
+                       "taken in ceil(H/step) equal sub-steps", low=0.0, low_open=True)
+
+    def __post_init__(self):
+        validate(self)
+
+
+TIRE_NAMES = ("front-left", "rear-left", "front-right", "rear-right")
+
+
+def tire_names(name):
+    """name1..name4, one per tire."""
+    return tuple(f"{name}{i}" for i in range(1, TIRES + 1))
+
+
+@dataclass(frozen=True)
+class Signal:
+    """An input or output: name1..name4, one per tire, or ``name`` alone when
+    ``start`` has one value. ``description`` may hold {i} and {tire}."""
+    name: str
+    unit: str
+    description: str
+    start: tuple = (0.0,) * TIRES
+
+    @property
+    def names(self):
+        return (self.name,) if len(self.start) == 1 else tire_names(self.name)
+
+    def describe(self, index):
+        return self.description.format(i=index + 1, tire=TIRE_NAMES[index % TIRES])
+
+
+def describe_error(exc):
+    """The project's errors carry a complete message; others get their type too."""
+    return str(exc) if isinstance(exc, VrcosimError) else f"{type(exc).__name__}: {exc}"
+
+
+class ModelSlave(Fmi2Slave):
+    """Base of the FMI adapters: subclasses declare the interface and the model calls.
+
+    Class attributes
+    ----------------
+    parameter_classes : frozen dataclasses whose fields become FMI parameters
+        (StepParams is appended); built in this order when the model starts.
+    inputs, outputs : tuples of Signal; inputs are read as an array of shape
+        (len(inputs), 4) in this order.
+    feedthrough : {output name: input names it depends on directly}.
+
+    Hooks: make_model(*params) -> model; start_model(u) -> result at t0;
+    substep(h, t, u) -> result at t + h; publish(t, result) writes outputs;
+    check_inputs(u) may raise before the step touches the model;
+    get_model_state() / set_model_state(state).
+    """
+
+    parameter_classes = ()
+    inputs = ()
+    outputs = ()
+    feedthrough = {}
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.model = None
+        self.params = None
+        self._built_from = None
+        self._prev = None
+        self._clock = (0.0, 0, None)          # (t_base, n, h): time = t_base + n*h
+        self._failure = None
+        self._start_time = 0.0
+        self._start_key = None
+        self._initializing = False
+        self._units = {}
+        self._parameter_names = []
+        for cls in self.all_parameter_classes():
+            for name, meta in field_specs(cls).items():
+                self._register_parameter(cls, name, meta)
+        for causality, signals in ((Fmi2Causality.input, self.inputs),
+                                   (Fmi2Causality.output, self.outputs)):
+            for sig in signals:
+                for index, (name, start) in enumerate(zip(sig.names, sig.start)):
+                    var = Real(name, causality=causality, description=sig.describe(index))
+                    self._add(name, start, var, sig.unit)
+        self._input_names = [n for sig in self.inputs for n in sig.names]
+        self._output_refs = {var.value_reference for var in self.vars.values()
+                             if var.causality == Fmi2Causality.output}
+
+    # -- interface -----------------------------------------------------------------
+    @classmethod
+    def all_parameter_classes(cls):
+        return tuple(cls.parameter_classes) + (StepParams,)
+
+    def _add(self, name, start, var, unit):
+        if hasattr(self, name):
+            raise AttributeError(f"FMI variable {name!r} clashes with an attribute of the slave")
+        setattr(self, name, start)
+        self.register_variable(var, nested=False)
+        if unit not in ("", None):
+            self._units[name] = unit
+
+    def _register_parameter(self, cls, name, meta):
+        kind = {float: Real, int: Integer, bool: Boolean}[meta["kind"]]
+        desc = f"{meta['description']}; allowed: {describe_range(meta)}"
+        default = next(f.default for f in dataclasses.fields(cls) if f.name == name)
+        var = kind(name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
+                   description=desc)
+        self._add(name, default, var, meta["unit"] if kind is Real else "")
+        self._parameter_names.append(name)
+
+    def write(self, name, values):
+        """Set the outputs name1..name4."""
+        for n, value in zip(tire_names(name), values):
+            setattr(self, n, float(value))
+
+    def _read_inputs(self, when):
+        u = np.array([[getattr(self, n) for n in sig.names] for sig in self.inputs], dtype=float)
+        bad = ~np.isfinite(u)
+        if bad.any():
+            i, j = np.argwhere(bad)[0]
+            name = self.inputs[i].names[j]
+            raise SimulationError(f"{when}: input {name} = {float(u[i, j])!r} is not finite")
+        return u
+
+    def _check_finite(self, when):
+        names = [n for sig in self.outputs for n in sig.names]
+        values = np.array([getattr(self, n) for n in names])
+        if not np.isfinite(values).all():
+            name = names[int(np.flatnonzero(~np.isfinite(values))[0])]
+            raise SimulationError(f"{when}: output {name} = {getattr(self, name)!r} is not finite "
+                                  "(the model diverged)")
+        if not np.isfinite(self.model.state.a).all():
+            raise SimulationError(f"{when}: the model state is not finite (the model diverged)")
+
+    @property
+    def time(self):
+        t_base, n, h = self._clock
+        return t_base if h is None else t_base + n * h
+
+    # -- FMI calls -----------------------------------------------------------------------
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        self._start_time = float(start_time)
+
+    def _build(self):
+        values = tuple(getattr(self, name) for name in self._parameter_names)
+        if self.model is not None and values == self._built_from:
+            return
+        self.model = None
+        self.params = [cls(**{name: getattr(self, name) for name in field_specs(cls)})
+                       for cls in self.all_parameter_classes()]
+        self.model = self.make_model(*self.params[:-1])
+        self._built_from = values
+
+    @property
+    def step_size(self):
+        return self.params[-1].step
+
+    def enter_initialization_mode(self):
+        self._initializing = True
+
+    def exit_initialization_mode(self):
+        self._start("exitInitializationMode")
+        self._initializing = False
+
+    def get_real(self, vrs):
+        # the master may read outputs in initialization mode (the coupled
+        # start-up loop sets inputs and reads outputs until they agree)
+        if self._initializing and not self._output_refs.isdisjoint(vrs):
+            self._start("getReal in initialization mode")
+        return super().get_real(vrs)
+
+    def _start(self, when):
+        """Start the model from the parameters and the inputs at the start
+        time and set the outputs, unless neither changed since the last start."""
+        key = tuple(getattr(self, n) for n in self._parameter_names + self._input_names)
+        if self.model is not None and key == self._start_key:
+            return
+        when = f"{when} at t = {self._start_time:.9g} s"
+        try:
+            self._build()
+            u = self._read_inputs(when)
+            self.publish(self._start_time, self.start_model(u))
+            self._prev = u
+            self._clock = (self._start_time, 0, None)
+            self._failure = None
+            self._check_finite(when)
+            self._start_key = key
+        except Exception as exc:
+            self.model = self._start_key = None
+            self._failure = f"{when} failed: {describe_error(exc)}"
+            self._raise_to_host(exc, self._failure)
+
+    def _raise_to_host(self, exc, message):
+        """Fail the current FMI call the only way pythonfmu 0.7.0 allows: an
+        exception, returned as fmi2Fatal, whose repr pythonfmu logs (nothing
+        else may be logged in the same call, or it logs "unknown error").
+
+        pythonfmu 0.7.0's error path releases its references to the instance,
+        its class and its log list (cleanPyObject) without dropping the
+        pointers, and its destructor releases them again: without one extra
+        reference each, they are freed while still in use and the host
+        crashes later. Should pythonfmu fix that, the extra references only
+        leak three objects per failure.
+        """
+        for obj in (self, type(self), self.log_queue):
+            ctypes.pythonapi.Py_IncRef(ctypes.py_object(obj))
+        raise (type(exc) if isinstance(exc, VrcosimError) else SimulationError)(message) from exc
+
+    def do_step(self, current_time, step_size):
+        try:
+            self._do_step(current_time, step_size)
+            return True
+        except Exception as exc:
+            self.log(f"doStep(t = {current_time:.9g} s, H = {step_size:.6g} s) failed: "
+                     f"{describe_error(exc)}", Fmi2Status.error)
+            return False
+
+    def _do_step(self, current_time, H):
+        if self.model is None:
+            raise SimulationError("the FMU is not initialised: "
+                                  + (self._failure or "exitInitializationMode was not called"))
+        if self._failure is not None:
+            raise SimulationError(f"an earlier step failed ({self._failure}); restore a state "
+                                  "with fmi2SetFMUstate to go on")
+        now = self.time
+        if not (math.isfinite(H) and H > 0.0):
+            raise SimulationError(f"communication step H = {H!r} s must be > 0")
+        if abs(current_time - now) > TIME_SLACK * max(abs(now), H):
+            raise SimulationError(f"currentCommunicationPoint {current_time!r} s differs from "
+                                  f"the FMU's time {now!r} s")
+        t_end = current_time + H
+        new = self._read_inputs(f"at t = {t_end:.9g} s (end of the step)")
+        self.check_inputs(new)
+        k = max(1, math.ceil(H / self.step_size - SUBSTEP_SLACK))
+        h = H / k
+        t_base, n, h_old = self._clock
+        if h != h_old:
+            # a new sub-step size restarts the counter where the old one ended
+            t_base, n = now, 0
+        prev = self._prev
+        try:
+            # a non-finite result is reported below through the FMI log, with
+            # the time; numpy's overflow warnings would only add noise
+            with np.errstate(all="ignore"):
+                for j in range(1, k + 1):
+                    frac = j / k
+                    # (1 - 1)*prev + 1*new is exactly new at the end of the step
+                    result = self.substep(h, t_base + (n + j - 1) * h,
+                                          (1.0 - frac) * prev + frac * new)
+            self._clock = (t_base, n + k, h)
+            self._prev = new
+            self.publish(self.time, result)
+            self._check_finite(f"at t = {self.time:.9g} s")
+        except Exception as exc:
+            self._failure = f"at t = {t_end:.9g} s: {exc}"
+            raise
+
+    # -- FMU state -----------------------------------------------------------------
+    def _get_fmu_state(self):
+        return dict(
+            values={var.name: getattr(self, var.name) for var in self.vars.values()},
+            model=None if self.model is None else self.get_model_state(),
+            prev=None if self._prev is None else self._prev.copy(),
+            clock=self._clock, failure=self._failure, start_time=self._start_time,
+            start_key=self._start_key, initializing=self._initializing)
+
+    def _set_fmu_state(self, state):
+        try:
+            self._restore(state)
+        except Exception as exc:
+            self._raise_to_host(exc, f"setFMUstate failed: {describe_error(exc)}")
+
+    def _restore(self, state):
+        if "error" in state:
+            raise SimulationError(state["error"])
+        for name, value in state["values"].items():
+            setattr(self, name, value)
+        if state["model"] is None:
+            self.model = None
+        else:
+            self._build()
+            self.set_model_state(state["model"])
+        self._prev = None if state["prev"] is None else np.array(state["prev"], dtype=float)
+        self._clock = tuple(state["clock"])
+        self._failure = state["failure"]
+        self._start_time = state["start_time"]
+        self._start_key = state["start_key"]
+        self._initializing = state["initializing"]
+
+    @staticmethod
+    def _fmu_state_to_bytes(state):
+        # numpy arrays: pythonfmu's default JSON encoding cannot hold them
+        return pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL)
+
+    @staticmethod
+    def _fmu_state_from_bytes(data):
+        # raising here would hit pythonfmu's error path without the instance
+        # at hand (see _raise_to_host): setFMUstate reports a bad state instead
+        try:
+            return pickle.loads(data)
+        except Exception as exc:
+            return {"error": f"the serialized FMU state cannot be read: {describe_error(exc)}"}
+
+    # -- hooks ---------------------------------------------------------------------
+    def check_inputs(self, u):
+        pass
+
+    # -- modelDescription.xml ------------------------------------------------------------
+    def to_xml(self, model_options=dict()):
+        root = super().to_xml(model_options)
+        index = {}
+        for i, sv in enumerate(root.find("ModelVariables"), start=1):
+            name = sv.get("name")
+            index[name] = i
+            if name in self._units:
+                sv[0].set("unit", self._units[name])
+        units = Element("UnitDefinitions")
+        for unit in sorted(set(self._units.values())):
+            node = SubElement(units, "Unit", name=unit)
+            base = BASE_UNITS[unit]
+            if base is not None:
+                SubElement(node, "BaseUnit", {k: str(v) for k, v in base.items()})
+        position = list(root).index(root.find("CoSimulation")) + 1
+        root.insert(position, units)
+
+        structure = root.find("ModelStructure")
+        structure.clear()
+        outputs = SubElement(structure, "Outputs")
+        initial = SubElement(structure, "InitialUnknowns")
+        for name in (n for sig in self.outputs for n in sig.names):
+            deps = sorted(index[d] for d in self.feedthrough.get(name, ()))
+            SubElement(outputs, "Unknown", index=str(index[name]),
+                       dependencies=" ".join(map(str, deps)))
+            # computed from the parameters and the inputs at the start
+            SubElement(initial, "Unknown", index=str(index[name]))
+        return root

@@ -1,0 +1,100 @@
+"""Pavement.fmu: the modal plate on its foundation (pavement_fmu.Pavement) as
+an FMI 2.0 co-simulation slave.
+
+Inputs Ft1..Ft4: force of each tire on the pavement (N, down positive), at the
+contact points xt, yt (m) moving at vxt along x (m/s). Outputs: road surface
+elevation under each tire zc1..zc4 (m, up; roughness minus deflection), its
+rate vzc1..vzc4 (m/s) and the deflection w1..w4 (m, down). Parameters: every
+PavementParams field and ``step``.
+
+Step semantics: an input set before doStep(t, H) is its value at t + H. The
+step is taken in k = ceil(H/step) sub-steps h = H/k, the inputs interpolated
+linearly from their previous communication point value; one sub-step from t_j
+is ``predict(h, t_j); zc, vzc, w = contact(x, y, vx); accept(F, x, y)`` with
+the inputs at t_j + h, as master/reference.py: zc at the end of a step comes
+from the predicted modal state and the positions, not from the force at the
+end. At exitInitializationMode (and when an output is read in initialization
+mode) the plate starts at rest in static equilibrium under the input forces;
+the outputs at the start time are set.
+"""
+from vrcommon.errors import ParameterError
+from pavement_fmu import Pavement as PavementModel, PavementParams
+# pythonfmu's loader finds the slave class by matching "class X(Fmi2Slave):"
+# in this file, so the shared base goes by that name here
+from fmu_src.common import ModelSlave as Fmi2Slave, Signal, tire_names
+
+#: contact points of the default vehicle at t = 0 (x0 = 280 m + (l1, -l2), y0 =
+#: 12 m + (-df, -dr, df, dr)), so the FMU runs alone on the default plate
+DEFAULT_X = (283.29, 278.52, 283.29, 278.52)
+DEFAULT_Y = (10.1, 10.2, 13.9, 13.8)
+#: with paper_phase the rear tires (2, 4) sample the roughness from the front
+#: tire on their side, so their surface depends on that tire's x as well
+PHASE_TIRE = (1, 1, 3, 3)
+
+
+def _feedthrough():
+    xt, yt, vxt = (tire_names(n) for n in ("xt", "yt", "vxt"))
+    deps = {}
+    for i, phase in enumerate(PHASE_TIRE):
+        surface = (xt[i], yt[i]) + ((xt[phase - 1],) if phase != i + 1 else ())
+        deps[f"zc{i + 1}"] = surface
+        deps[f"vzc{i + 1}"] = surface + (vxt[i],)
+        deps[f"w{i + 1}"] = (xt[i], yt[i])
+    return deps
+
+
+class Pavement(Fmi2Slave):
+    """The pavement FMU; see the module docstring."""
+
+    parameter_classes = (PavementParams,)
+    inputs = (
+        Signal("Ft", "N", "force of tire {i} ({tire}) on the pavement, down positive"),
+        Signal("xt", "m", "contact point of tire {i} ({tire}) on the plate, along x", DEFAULT_X),
+        Signal("yt", "m", "contact point of tire {i} ({tire}) on the plate, across (y)",
+               DEFAULT_Y),
+        Signal("vxt", "m/s", "speed of the contact point of tire {i} ({tire}) along x"),
+    )
+    outputs = (
+        Signal("zc", "m", "road surface elevation under tire {i} ({tire}), up positive: "
+               "roughness minus deflection"),
+        Signal("vzc", "m/s", "rate of the road surface elevation under tire {i} ({tire})"),
+        Signal("w", "m", "plate deflection under tire {i} ({tire}), down positive"),
+    )
+    feedthrough = _feedthrough()
+
+    def make_model(self, params):
+        model = PavementModel(params)
+        limit = model.max_stable_step()
+        if self.step_size > limit:
+            raise ParameterError(
+                f"parameter step={self.step_size!r} s is above the stability limit of Zhai's "
+                f"method for the highest plate mode: largest stable step {limit:.6g} s "
+                f"(NM={params.NM}, NN={params.NN})")
+        return model
+
+    def start_model(self, u):
+        force, x, y, vx = u
+        self.model.start(force, x, y)
+        return self.model.contact(x, y, vx)
+
+    def check_inputs(self, u):
+        # the plate is convex: end points on it keep every sub-step on it, and
+        # the model's own check fails before the state is touched
+        self.model.mode_shapes(u[1], u[2])
+
+    def substep(self, h, t, u):
+        force, x, y, vx = u
+        self.model.predict(h, t)
+        contact = self.model.contact(x, y, vx)
+        self.model.accept(force, x, y)
+        return contact
+
+    def publish(self, t, contact):
+        for name, values in zip(("zc", "vzc", "w"), contact):
+            self.write(name, values)
+
+    def get_model_state(self):
+        return self.model.get_state()
+
+    def set_model_state(self, state):
+        self.model.set_state(state)
