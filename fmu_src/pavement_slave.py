@@ -10,14 +10,14 @@ PavementParams field and ``step``.
 Step semantics: an input set before doStep(t, H) is its value at t + H. The
 step is taken in k = ceil(H/step) sub-steps h = H/k, the inputs interpolated
 linearly from their previous communication point value; one sub-step from t_j
-is ``predict(h, t_j); zc, vzc, w = contact(x, y, vx); accept(F, x, y)`` with
+is ``predict(h); zc, vzc, w = contact(x, y, vx); accept(F, x, y)`` with
 the inputs at t_j + h, as master/reference.py: zc at the end of a step comes
 from the predicted modal state and the positions, not from the force at the
 end. At exitInitializationMode (and when an output is read in initialization
 mode) the plate starts at rest in static equilibrium under the input forces;
 the outputs at the start time are set.
 """
-from vrcommon.errors import ParameterError
+from vrcommon.integrators import check_stable_step
 from pavement_fmu import Pavement as PavementModel, PavementParams
 # pythonfmu's loader finds the slave class by matching "class X(Fmi2Slave):"
 # in this file, so the shared base goes by that name here
@@ -64,12 +64,7 @@ class Pavement(Fmi2Slave):
 
     def make_model(self, params):
         model = PavementModel(params)
-        limit = model.max_stable_step()
-        if self.step_size > limit:
-            raise ParameterError(
-                f"parameter step={self.step_size!r} s is above the stability limit of Zhai's "
-                f"method for the highest plate mode: largest stable step {limit:.6g} s "
-                f"(NM={params.NM}, NN={params.NN})")
+        check_stable_step(model, self.step_size, "step")
         return model
 
     def start_model(self, u):
@@ -84,7 +79,7 @@ class Pavement(Fmi2Slave):
 
     def substep(self, h, t, u):
         force, x, y, vx = u
-        self.model.predict(h, t)
+        self.model.predict(h)
         contact = self.model.contact(x, y, vx)
         self.model.accept(force, x, y)
         return contact

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from vrcommon.integrators import check_stable_step
 from vrcommon.params import spec, validate
 from vehicle_fmu import Vehicle as VehicleModel, VehicleParams
 # pythonfmu's loader finds the slave class by matching "class X(Fmi2Slave):"
@@ -94,7 +95,9 @@ class Vehicle(Fmi2Slave):
 
     def make_model(self, params, initial):
         self.initial = initial
-        return VehicleModel(params)
+        model = VehicleModel(params)
+        check_stable_step(model, self.step_size, "step")
+        return model
 
     def start_model(self, u):
         zc, vzc = u

@@ -65,11 +65,22 @@ class Algorithm:
     connections : iterable of master.coupling.Connection
     step : float, communication step H (s)
     extrapolation : 0, 1 or 2
+
+    Extrapolation of order p needs p + 1 points of history; the start has
+    one. The first p macro steps are therefore strongly coupled (iterated
+    with rollback, as :class:`IterativeAlgorithm`), so that the history is
+    exact and the order holds from the first step (a zero-order first step
+    leaves an O(H) error in direct-feedthrough outputs, such as the tire
+    force, that a max-error norm keeps).
     """
 
     name = "base"
 
-    def __init__(self, slaves, connections, step, extrapolation=0):
+    #: the start-up steps are iterated to this tolerance (see the class doc)
+    startup_tolerance = 1e-12
+    startup_max_iterations = 50
+
+    def __init__(self, slaves, connections, step, extrapolation=0, floor=1e-12):
         if not step > 0:
             raise ParameterError(f"parameter step={step!r} is out of range: must be > 0 s")
         self.slaves = dict(slaves)
@@ -87,6 +98,8 @@ class Algorithm:
             self.inputs_of[c.target].append(c)
         self.extrapolators = {name: Extrapolator(extrapolation) for name in self.slaves}
         self.latest = {}
+        self.floor = floor
+        self.scale = {}
 
     def time(self, n):
         return n * self.step
@@ -102,6 +115,13 @@ class Algorithm:
     def initialize(self):
         for name in self.slaves:
             self.extrapolators[name].push(self._read(name))
+        self._update_scale()
+
+    def _update_scale(self):
+        for name, values in self.latest.items():
+            for output, value in values.items():
+                key = (name, output)
+                self.scale[key] = max(self.scale.get(key, self.floor), abs(value))
 
     def _inputs_for(self, target, source_values):
         """{input: value} for ``target`` from {source: {output: value}}."""
@@ -115,11 +135,56 @@ class Algorithm:
         return out
 
     def _finish(self):
+        self._update_scale()
         for name in self.slaves:
             self.extrapolators[name].push([self.latest[name][o] for o in self.outputs_of[name]])
 
     def do_step(self, n):
+        """Advance from t_n to t_{n+1}; returns a StepReport."""
+        if n < self.extrapolation:
+            return self._coupled_step(n, self.startup_tolerance, self.startup_max_iterations)
+        return self._explicit_step(n)
+
+    def _explicit_step(self, n):
         raise NotImplementedError
+
+    def _coupled_step(self, n, tolerance, max_iterations):
+        """Repeat the step, rolling every slave back with its state, until
+        every exchanged value agrees with its input: |y - u| <= tolerance * s,
+        s the largest |y| of that value so far (floored); else SimulationError
+        naming the time, the iteration count and the worst variable."""
+        t = self.time(n)
+        states = {name: slave.get_state() for name, slave in self.slaves.items()}
+        try:
+            guess = self._predicted()
+            for iteration in range(1, max_iterations + 1):
+                for name, slave in self.slaves.items():
+                    slave.set_inputs(self._inputs_for(name, guess))
+                for slave in self.slaves.values():
+                    slave.do_step(t, self.step)
+                for name in self.slaves:
+                    self._read(name)
+                worst, where = 0.0, None
+                for name, values in self.latest.items():
+                    for output, value in values.items():
+                        scale = max(self.scale.get((name, output), self.floor), abs(value))
+                        err = abs(value - guess[name][output]) / scale
+                        if err > worst:
+                            worst, where = err, f"{name}.{output}"
+                if worst <= tolerance:
+                    self._finish()
+                    return StepReport(True, iteration, worst)
+                guess = {name: dict(values) for name, values in self.latest.items()}
+                if iteration < max_iterations:
+                    for name, slave in self.slaves.items():
+                        slave.set_state(states[name])
+            raise SimulationError(
+                f"iterative coupling did not converge at t = {t:.6g} s after "
+                f"{max_iterations} iterations: largest relative mismatch {worst:.3g} in "
+                f"{where} (tolerance {tolerance:g})", t)
+        finally:
+            for name, slave in self.slaves.items():
+                slave.free_state(states[name])
 
 
 class JacobiAlgorithm(Algorithm):
@@ -127,7 +192,7 @@ class JacobiAlgorithm(Algorithm):
 
     name = "jacobi"
 
-    def do_step(self, n):
+    def _explicit_step(self, n):
         predicted = self._predicted()
         for name, slave in self.slaves.items():
             slave.set_inputs(self._inputs_for(name, predicted))
@@ -152,7 +217,7 @@ class GaussSeidelAlgorithm(Algorithm):
             raise ParameterError(f"Gauss-Seidel order {self.order} must name each slave once "
                                  f"({', '.join(self.slaves)})")
 
-    def do_step(self, n):
+    def _explicit_step(self, n):
         values = self._predicted()
         for name in self.order:
             slave = self.slaves[name]
@@ -165,19 +230,14 @@ class GaussSeidelAlgorithm(Algorithm):
 
 
 class IterativeAlgorithm(Algorithm):
-    """Strong coupling: repeat the step, rolling every slave back with its
-    FMU state, until the exchanged values agree.
-
-    Converged when, for every exchanged value, |y - u| <= tolerance * s with
-    s the largest |y| of that value seen so far (floored at ``floor``). When
-    ``max_iterations`` is hit, the step fails with a SimulationError that
-    names the time, the iteration count and the worst variable.
-    """
+    """Strong coupling: every step is iterated with rollback (see
+    Algorithm._coupled_step) until the exchanged values agree to
+    ``tolerance``; ``extrapolation`` only sets the first guess."""
 
     name = "iterative"
 
     def __init__(self, slaves, connections, step, extrapolation=1, tolerance=1e-10,
-                 max_iterations=20, floor=1e-12):
+                 max_iterations=20):
         super().__init__(slaves, connections, step, extrapolation)
         if not tolerance > 0:
             raise ParameterError(f"parameter tolerance={tolerance!r}: must be > 0")
@@ -185,53 +245,9 @@ class IterativeAlgorithm(Algorithm):
             raise ParameterError(f"parameter max_iterations={max_iterations!r}: must be >= 1")
         self.tolerance = float(tolerance)
         self.max_iterations = int(max_iterations)
-        self.floor = floor
-        self.scale = {}
-
-    def initialize(self):
-        super().initialize()
-        self._update_scale()
-
-    def _update_scale(self):
-        for name, values in self.latest.items():
-            for output, value in values.items():
-                key = (name, output)
-                self.scale[key] = max(self.scale.get(key, self.floor), abs(value))
 
     def do_step(self, n):
-        t = self.time(n)
-        states = {name: slave.get_state() for name, slave in self.slaves.items()}
-        try:
-            guess = self._predicted()
-            for iteration in range(1, self.max_iterations + 1):
-                for name, slave in self.slaves.items():
-                    slave.set_inputs(self._inputs_for(name, guess))
-                for slave in self.slaves.values():
-                    slave.do_step(t, self.step)
-                for name in self.slaves:
-                    self._read(name)
-                worst, where = 0.0, None
-                for name, values in self.latest.items():
-                    for output, value in values.items():
-                        scale = max(self.scale.get((name, output), self.floor), abs(value))
-                        err = abs(value - guess[name][output]) / scale
-                        if err > worst:
-                            worst, where = err, f"{name}.{output}"
-                if worst <= self.tolerance:
-                    self._update_scale()
-                    self._finish()
-                    return StepReport(True, iteration, worst)
-                guess = {name: dict(values) for name, values in self.latest.items()}
-                if iteration < self.max_iterations:
-                    for name, slave in self.slaves.items():
-                        slave.set_state(states[name])
-            raise SimulationError(
-                f"iterative coupling did not converge at t = {t:.6g} s after "
-                f"{self.max_iterations} iterations: largest relative mismatch {worst:.3g} in "
-                f"{where} (tolerance {self.tolerance:g})", t)
-        finally:
-            for name, slave in self.slaves.items():
-                slave.free_state(states[name])
+        return self._coupled_step(n, self.tolerance, self.max_iterations)
 
 
 ALGORITHMS = {cls.name: cls for cls in (JacobiAlgorithm, GaussSeidelAlgorithm, IterativeAlgorithm)}

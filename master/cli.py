@@ -106,6 +106,10 @@ def cmd_compare(args):
 
 def cmd_verify(args):
     from .verify import format_table, verify
+    if not any(o.split("=")[0].strip() == "run_in" for o in args.overrides):
+        # a short verification run compares whole histories: measure MA1 and
+        # MZr over all of it unless asked otherwise
+        args.overrides = [*args.overrides, "run_in=0"]
     config = _config(args)
     multiples = [int(m) for m in args.multiples.split(",")]
     result = verify(config, multiples, fmu_dir=args.fmu_dir,

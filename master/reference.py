@@ -12,20 +12,12 @@ import time as _time
 
 import numpy as np
 
-from vrcommon.errors import ParameterError, SimulationError
+from vrcommon.errors import SimulationError
+from vrcommon.integrators import check_stable_step
 from vehicle_fmu import Vehicle
 from pavement_fmu import Pavement
 from .coupling import consistent_start
 from .results import Recorder, responses
-
-
-def check_step(pavement, dt, what="dt"):
-    """Refuse a step above the stability limit of the highest plate mode."""
-    limit = pavement.max_stable_step()
-    if dt > limit:
-        raise ParameterError(f"parameter {what}={dt!r} s is above the stability limit of "
-                             f"Zhai's method for the highest plate mode: largest stable step "
-                             f"{limit:.6g} s (NM={pavement.params.NM}, NN={pavement.params.NN})")
 
 
 def preroll_vehicle(vehicle, road, duration, dt):
@@ -62,7 +54,8 @@ class ReferenceSolver:
         self.dt = config.simulation.dt
         self.vehicle = Vehicle(config.vehicle)
         self.pavement = Pavement(config.pavement)
-        check_step(self.pavement, self.dt)
+        check_stable_step(self.pavement, self.dt)
+        check_stable_step(self.vehicle, self.dt)
         self.n = 0
         self._start()
 
@@ -101,7 +94,7 @@ class ReferenceSolver:
     def step(self):
         """Advance the coupled system by one time step dt."""
         veh, pav, dt = self.vehicle, self.pavement, self.dt
-        pav.predict(dt, self.t)
+        pav.predict(dt)
         veh.predict(dt)
         self.n += 1
         x, y, vx = veh.contact_positions(self.t)

@@ -189,7 +189,7 @@ class Pavement:
         self.internal = np.zeros((2,) + shape)
         self.state = ZhaiState(U, V, self.acceleration(U, V, self.internal, load))
 
-    def predict(self, dt, t=0.0):
+    def predict(self, dt):
         """Advance X1, X2 by RK4 with U held at U_n, then U, U' by Zhai (s)."""
         if self.params.viscoelastic:
             # RK4 of eq. (16) with U frozen at U_n is affine in X: closed form

@@ -12,3 +12,17 @@ def linear_vehicle_params():
     """The paper's vehicle with every nonlinearity switched off."""
     from vehicle_fmu import VehicleParams
     return VehicleParams(beta1=0.0, beta2=0.0, beta3=0.0, beta4=0.0, damper_exponent=1.0)
+
+
+@pytest.fixture(scope="session")
+def fmu_dir(tmp_path_factory):
+    """Both FMUs, built once per test session."""
+    from master.build import build_fmus
+    out = tmp_path_factory.mktemp("fmus")
+    build_fmus(out)
+    return out
+
+
+@pytest.fixture(scope="session")
+def fmus(fmu_dir):
+    return {"vehicle": fmu_dir / "Vehicle.fmu", "pavement": fmu_dir / "Pavement.fmu"}

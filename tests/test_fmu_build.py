@@ -35,12 +35,6 @@ STEP = StepParams().step
 
 
 @pytest.fixture(scope="module")
-def fmus(tmp_path_factory):
-    vehicle, pavement = build_fmus(tmp_path_factory.mktemp("fmus"))
-    return {"vehicle": vehicle, "pavement": pavement}
-
-
-@pytest.fixture(scope="module")
 def unzipped(fmus, tmp_path_factory):
     return {name: extract(str(path), str(tmp_path_factory.mktemp(name)))
             for name, path in fmus.items()}
@@ -391,7 +385,7 @@ def test_pavement_step_is_the_models_substeps(instance):
         inst.fmu.doStep(n * H, H)
         for j in range(1, k + 1):
             F, x, yy, vx = (1 - j / k) * prev + (j / k) * new
-            model.predict(H / k, n * H + (j - 1) * H / k)
+            model.predict(H / k)
             zc, vzc, w = model.contact(x, yy, vx)
             model.accept(F, x, yy)
         prev = new

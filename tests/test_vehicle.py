@@ -102,10 +102,14 @@ def test_static_wheel_loads_balance_gravity():
     assert loads[0] == pytest.approx(loads[2], rel=1e-12)
 
 
-def test_vehicle_at_rest_on_a_smooth_uneven_road_stays_in_equilibrium():
+@pytest.mark.parametrize("zc", [[0.01, -0.005, 0.02, 0.0],
+                                # a warped road on which a rigid-lift first guess
+                                # once sent the solver astray
+                                [0.001, 0.002, 0.0, -0.001]])
+def test_vehicle_at_rest_on_a_smooth_uneven_road_stays_in_equilibrium(zc):
     """Nonlinear vehicle, gravity on: the static equilibrium is an equilibrium."""
     veh = Vehicle(VehicleParams(static_loads=True))
-    zc = np.array([0.01, -0.005, 0.02, 0.0])
+    zc = np.array(zc)
     veh.start(zc, np.zeros(4))
     z_start = veh.state.z.copy()
     assert np.abs(veh.state.a).max() < 1e-9

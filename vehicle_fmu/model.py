@@ -16,9 +16,10 @@ is squeezed); the tire force ``Ft_i`` is the force of tire i *on the
 pavement*, positive downward, equal to the upward force on the wheel.
 """
 import numpy as np
-from scipy import optimize
+from scipy import linalg, optimize
 
-from vrcommon.integrators import ZhaiState
+from vrcommon.errors import SimulationError
+from vrcommon.integrators import ZhaiState, zhai_stability_limit
 from .params import VehicleParams
 
 N_DOF = 7
@@ -127,6 +128,25 @@ class Vehicle:
         """Accelerations (m/s^2, rad/s^2), eq. (7) solved for Z''."""
         return self.generalized_forces(z, v, dynamic_tire_force) / self.mass
 
+    def max_stable_step(self):
+        """Largest Zhai step (s) for the linearised vehicle on a rigid road:
+        the stability limit at the damping of its fastest mode."""
+        K, C = self.linear_matrices()
+        omega2, modes = linalg.eigh(K, np.diag(self.mass))
+        fastest = modes[:, -1]
+        omega = np.sqrt(omega2[-1])
+        zeta = fastest @ C @ fastest / (2.0 * omega)   # modes are mass-normalised
+        return zhai_stability_limit(min(zeta, 0.999)) / omega
+
+    def linear_matrices(self):
+        """Stiffness and (linear-damper) damping matrices at rest, tires on a
+        rigid road: the paper's Kv, Cv plus the tires (N/m, N s/m)."""
+        T = np.hstack([self.corner_map, -np.eye(4)])       # extension = T z
+        W = np.hstack([np.zeros((4, 3)), np.eye(4)])       # wheel displacement = W z
+        K = T.T @ (self.ksl[:, None] * T) + W.T @ (self.kt[:, None] * W)
+        C = T.T @ (self.csl[:, None] * T) + W.T @ (self.ct[:, None] * W)
+        return K, C
+
     # -- statics -----------------------------------------------------------
     def _static_wheel_loads(self):
         """Static load of each tire on the road (N).
@@ -153,11 +173,17 @@ class Vehicle:
         def residual(z):
             return self.generalized_forces(z, zero, self.tire_forces(zc, 0.0 * zc, z, zero))
 
-        # a rigid lift of the whole vehicle onto the road is close to the answer
-        z_guess = np.zeros(N_DOF)
-        z_guess[3:] = zc
-        z_guess[:3] = np.linalg.lstsq(self.corner_map, zc, rcond=None)[0]
-        sol = optimize.root(residual, z_guess, tol=1e-14)
+        # the linear springs' equilibrium is close to the answer
+        K, _ = self.linear_matrices()
+        z_guess = np.linalg.solve(K, np.concatenate([np.zeros(3), self.kt * zc]))
+        sol = optimize.root(residual, z_guess, tol=1e-13)
+        # judge by the force balance, not the solver's progress flag: hybr
+        # reports "not making good progress" once it sits at round-off
+        imbalance = np.abs(residual(sol.x)).max()
+        if not imbalance <= 1e-9 * self.kt.max() * (np.abs(zc).max() + 1e-3):
+            raise SimulationError(f"no static equilibrium of the vehicle on the road "
+                                  f"zc = {zc} m: {sol.message} (force imbalance "
+                                  f"{imbalance:.3g} N)", 0.0)
         return sol.x
 
     # -- time stepping -------------------------------------------------------

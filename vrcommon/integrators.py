@@ -15,6 +15,8 @@ The contract of :class:`ZhaiState` is predict-then-accept::
 """
 import numpy as np
 
+from .errors import ParameterError
+
 #: Zhai's parameters psi = phi after the first step (the first step uses 0).
 ZHAI_PSI = 0.5
 ZHAI_PHI = 0.5
@@ -132,3 +134,16 @@ def zhai_stability_limit(zeta=0.0, psi=ZHAI_PSI, phi=ZHAI_PHI):
         mid = 0.5 * (lo + hi)
         lo, hi = (mid, hi) if stable(mid) else (lo, mid)
     return lo
+
+
+def check_stable_step(model, dt, what="dt"):
+    """Refuse a step (s) above the stability limit of the model's fastest mode.
+
+    ``model`` has ``max_stable_step()`` (Vehicle, Pavement). Raises
+    ParameterError naming the parameter and the largest stable step.
+    """
+    limit = model.max_stable_step()
+    if dt > limit:
+        raise ParameterError(f"parameter {what}={dt!r} s is above the stability limit of "
+                             f"Zhai's method for the fastest mode of the "
+                             f"{type(model).__name__.lower()}: largest stable step {limit:.6g} s")
