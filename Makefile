@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml
 setup: $(STAMP)
 
 run: $(STAMP)
-	$(BIN)/vrcosim reference
+	$(BIN)/vrcosim compare --extrapolation 1
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
