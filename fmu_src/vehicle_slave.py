@@ -29,15 +29,15 @@ from vehicle_fmu import Vehicle as VehicleModel, VehicleParams
 from fmu_src.common import ModelSlave as Fmi2Slave, Signal, tire_names
 
 #: the coordinates Z (name, unit, meaning), as the order of Vehicle.state.z
-COORDINATES = (("zb", "m", "body vertical displacement"),
-               ("theta", "rad", "body pitch angle"),
-               ("phi", "rad", "body roll angle"),
+COORDINATES = (("zb", "m", "body vertical displacement, up positive"),
+               ("theta", "rad", "body pitch angle, positive raises the rear axle (nose down)"),
+               ("phi", "rad", "body roll angle, positive raises the right side"),
                ("zt1", "m", "wheel 1 vertical displacement"),
                ("zt2", "m", "wheel 2 vertical displacement"),
                ("zt3", "m", "wheel 3 vertical displacement"),
                ("zt4", "m", "wheel 4 vertical displacement"))
 
-_AT = (", up positive, from the static equilibrium on a flat road (used when "
+_AT = (" (signs as the outputs), from the static equilibrium on a flat road (used when "
        "start_at_rest is false)")
 
 
@@ -87,7 +87,7 @@ class Vehicle(Fmi2Slave):
         Signal("yt", "m", "contact point of tire {i} ({tire}) on the plate, across (y)"),
         Signal("vxt", "m/s", "speed of the contact point of tire {i} ({tire}) along x"),
         Signal("ab", "m/s2", "body vertical acceleration at the centre of mass", (0.0,)),
-        *(Signal(n, u, w + ", up positive", (0.0,)) for n, u, w in COORDINATES[:3]),
+        *(Signal(n, u, w, (0.0,)) for n, u, w in COORDINATES[:3]),
         Signal("zt", "m", "wheel {i} ({tire}) vertical displacement, up positive"),
     )
     feedthrough = {ft: (zc, vzc) for ft, zc, vzc in
