@@ -171,6 +171,9 @@ def build_parser():
 
     p = sub.add_parser("build", help="build Vehicle.fmu and Pavement.fmu")
     p.add_argument("--out", default="build/fmus", metavar="DIR")
+
+    from . import sweep
+    COMMANDS.update(sweep.register_commands(sub))
     return parser
 
 

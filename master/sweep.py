@@ -1,0 +1,504 @@
+"""Parameter sweeps: one run per value of one parameter, run in parallel.
+
+``sweep`` runs the reference solver (or the co-simulation) once per value on
+a local process pool, or on an existing Dask distributed cluster, and writes
+``DIR/sweep.csv`` (one row per value) and ``DIR/sweep.png`` (MA1 and MZr
+against the parameter, side by side, like the paper's figures 2-11).
+
+A run that fails keeps its row with status ``failed`` and the error text; the
+other runs go on. Rows are appended to the CSV as runs finish, so an
+interrupted sweep leaves the finished rows on disk.
+
+    vrcosim sweep --param beta4 --values 0:0.9:4 --set NM=365 --set NN=15
+"""
+import concurrent.futures
+import csv
+import math
+import multiprocessing
+import os
+import signal
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from vrcommon.errors import ParameterError
+from vrcommon.params import field_specs
+from .config import SECTION_OF, SECTIONS, load_config, parse_overrides
+
+SOLVERS = ("reference", "cosim")
+ALGORITHMS = ("jacobi", "gauss-seidel", "iterative")
+#: CSV columns after the parameter's own column; MA1 in m/s^2, MZr in mm, wall_s in s
+CSV_COLUMNS = ("MA1", "MZr", "wall_s", "status", "error")
+#: smallest y span of a plot panel, relative to the mean response
+MIN_SPAN = 1e-3
+
+
+# -- values -------------------------------------------------------------------
+def _number(token, spec):
+    token = token.strip()
+    if not token:
+        raise ParameterError(f"--values {spec!r}: empty value")
+    try:
+        value = int(token)
+    except ValueError:
+        try:
+            value = float(token)
+        except ValueError:
+            raise ParameterError(f"--values {spec!r}: {token!r} is not a number") from None
+    if not math.isfinite(value):
+        raise ParameterError(f"--values {spec!r}: {token!r} is not finite")
+    return value
+
+
+def parse_values(spec):
+    """Parse a value list ``"0,0.5,1"`` or a range ``"start:stop:count"``.
+
+    Parameters
+    ----------
+    spec : str
+        Comma-separated numbers, or ``START:STOP:COUNT`` for COUNT >= 2 evenly
+        spaced values from START to STOP inclusive. Values are in the
+        parameter's SI unit (E in Pa, eta in Pa s).
+
+    Returns
+    -------
+    list of int or float
+        Integers stay integers in a list (``"60,120"``); a range gives floats.
+
+    Raises
+    ------
+    ParameterError
+        On an empty spec, a token that is not a finite number, or a malformed range.
+    """
+    text = str(spec).strip()
+    if not text:
+        raise ParameterError("--values: no values given (expected '0,0.5,1' or 'START:STOP:COUNT')")
+    if ":" in text:
+        parts = text.split(":")
+        if len(parts) != 3:
+            raise ParameterError(f"--values {spec!r}: a range is START:STOP:COUNT")
+        start, stop = _number(parts[0], spec), _number(parts[1], spec)
+        count = _number(parts[2], spec)
+        if not isinstance(count, int) or count < 2:
+            raise ParameterError(f"--values {spec!r}: COUNT must be an integer >= 2 "
+                                 f"(give a single value as a list)")
+        return [float(x) for x in np.linspace(start, stop, count)]
+    return [_number(token, spec) for token in text.split(",")]
+
+
+# -- one run (executed in a worker) -------------------------------------------
+def run_point(config, param, value, solver="reference", algorithm="jacobi"):
+    """One run of the sweep; a failure is returned, not raised.
+
+    Parameters
+    ----------
+    config : master.config.Config
+        The base configuration; ``param`` is set to ``value`` on top of it
+        (``param=None`` runs the base configuration).
+    solver : 'reference' or 'cosim'
+    algorithm : str
+        Co-simulation algorithm (``solver='cosim'`` only).
+
+    Returns
+    -------
+    dict
+        value, MA1 (m/s^2), MZr (mm), wall_s (s, including set-up), status
+        ('ok' or 'failed') and error (one line, empty when ok).
+    """
+    wall0 = time.perf_counter()
+    row = dict(value=value, MA1=math.nan, MZr=math.nan, status="ok", error="")
+    try:
+        cfg = config if param is None else config.replace(**{param: value})
+        # A diverging run floods stderr with overflow warnings from every
+        # worker; the solvers check every step for non-finite values and
+        # raise, so the warnings add nothing to the failed row.
+        with np.errstate(over="ignore", invalid="ignore"):
+            # Imported here: a worker loads only the solver it runs, and a
+            # broken co-simulation module cannot break reference sweeps.
+            if solver == "cosim":
+                from .cosim import run_cosim
+                _, summary = run_cosim(cfg, algorithm=algorithm)
+            else:
+                from .reference import run_reference
+                _, summary = run_reference(cfg)
+        row.update(MA1=float(summary["MA1"]), MZr=float(summary["MZr"]))
+    except Exception as exc:
+        # Any failure of one run, including a bug, belongs in its row: a long
+        # sweep must not be lost to one bad point.
+        text = " ".join(str(exc).split()) or "(no message)"
+        row.update(status="failed", error=f"{type(exc).__name__}: {text}")
+    row["wall_s"] = time.perf_counter() - wall0
+    return row
+
+
+def failed(rows):
+    """The rows of a sweep whose run failed."""
+    return [row for row in rows if row["status"] != "ok"]
+
+
+# -- executors ----------------------------------------------------------------
+def _ignore_sigint():
+    # Workers leave Ctrl-C to the parent, which cancels the sweep and ends
+    # them; otherwise every idle worker would print its own traceback.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _run_local(tasks, jobs):
+    """Yield (index, row) as the runs on a local process pool finish."""
+    before = set(multiprocessing.active_children())
+    executor = concurrent.futures.ProcessPoolExecutor(max_workers=jobs, initializer=_ignore_sigint)
+    complete = False
+    workers = set()
+    try:
+        futures = {executor.submit(run_point, *task): index for index, task in enumerate(tasks)}
+        # The pool starts its workers on submit; remember them to end them if
+        # the sweep is abandoned (a running worker cannot be cancelled).
+        workers = set(multiprocessing.active_children()) - before
+        for future in concurrent.futures.as_completed(futures):
+            yield futures[future], _result(future, tasks[futures[future]])
+        complete = True
+    finally:
+        if complete:
+            executor.shutdown(wait=True)
+        else:
+            executor.shutdown(wait=False, cancel_futures=True)
+            for process in workers:
+                process.terminate()
+
+
+def _connect(address):
+    """A dask.distributed Client of the scheduler at ``address``."""
+    try:
+        from dask.distributed import Client
+    except ImportError:
+        raise ParameterError("--scheduler needs dask.distributed: pip install "
+                             "'dask[distributed]'") from None
+    try:
+        return Client(address, timeout="20s")
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise ParameterError(f"--scheduler {address!r}: cannot connect ({exc})") from None
+
+
+def _run_dask(tasks, client):
+    """Yield (index, row) as the runs on a Dask cluster finish; closes the client."""
+    from dask.distributed import as_completed
+    futures = []
+    try:
+        # pure=False: equal arguments must still run (and a rerun must not be
+        # served from the cluster's memory of an earlier sweep).
+        futures = [client.submit(run_point, *task, pure=False) for task in tasks]
+        index_of = {future.key: index for index, future in enumerate(futures)}
+        for future in as_completed(futures):
+            index = index_of[future.key]
+            yield index, _result(future, tasks[index])
+    finally:
+        client.cancel(futures)
+        client.close()
+
+
+def _result(future, task):
+    """The row of a finished future; a lost worker becomes a failed row."""
+    try:
+        return future.result()
+    except Exception as exc:
+        return dict(value=task[2], MA1=math.nan, MZr=math.nan, wall_s=math.nan, status="failed",
+                    error=f"{type(exc).__name__}: {' '.join(str(exc).split())}")
+
+
+# -- progress -----------------------------------------------------------------
+def _progress(progress, param, total):
+    """(update(row, done), close()) for the progress option of ``sweep``."""
+    if callable(progress):
+        return (lambda row, done: progress(row, done, total)), (lambda: None)
+    if progress is False:
+        return (lambda row, done: None), (lambda: None)
+    if sys.stderr.isatty():
+        try:
+            from tqdm import tqdm
+        except ImportError:
+            tqdm = None
+        if tqdm is not None:
+            bar = tqdm(total=total, desc=f"sweep {param}", unit="run", file=sys.stderr)
+
+            def update(row, done):
+                bar.set_postfix_str(f"{param}={_text(row['value'])} {row['status']}")
+                bar.update(1)
+            return update, bar.close
+
+    def line(row, done):
+        what = (f"MA1 = {row['MA1']:.6g} m/s^2, MZr = {row['MZr']:.6g} mm"
+                if row["status"] == "ok" else f"failed: {row['error']}")
+        print(f"sweep {param}: {done}/{total} {param}={_text(row['value'])} {what} "
+              f"({row['wall_s']:.1f} s)", file=sys.stderr, flush=True)
+    return line, (lambda: None)
+
+
+# -- output -------------------------------------------------------------------
+def _text(value):
+    return repr(value) if isinstance(value, float) else str(value)
+
+
+def _csv_row(row):
+    ok = row["status"] == "ok"
+    return [_text(row["value"]), repr(row["MA1"]) if ok else "", repr(row["MZr"]) if ok else "",
+            "" if math.isnan(row["wall_s"]) else f"{row['wall_s']:.3f}", row["status"], row["error"]]
+
+
+def write_table(path, param, rows):
+    """Write a sweep table as CSV (replacing ``path`` atomically).
+
+    Columns: the parameter (its SI unit), MA1 (m/s^2), MZr (mm), wall_s (s),
+    status, error; MA1 and MZr are empty for a failed run.
+    """
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow([param, *CSV_COLUMNS])
+        writer.writerows(_csv_row(row) for row in rows)
+    os.replace(tmp, path)
+
+
+def read_table(path):
+    """Read a sweep CSV back: (param, rows) with rows as ``sweep`` returns them."""
+    with open(path, newline="") as fh:
+        reader = csv.reader(fh)
+        header = next(reader)
+        rows = []
+        for record in reader:
+            value, ma1, mzr, wall, status, error = record
+            rows.append(dict(value=_number(value, value) if value not in ("True", "False")
+                             else value == "True",
+                             MA1=float(ma1) if ma1 else math.nan,
+                             MZr=float(mzr) if mzr else math.nan,
+                             wall_s=float(wall) if wall else math.nan, status=status, error=error))
+    return header[0], rows
+
+
+def parameter_unit(param):
+    """The SI unit of a configuration parameter ('' when dimensionless)."""
+    unit = field_specs(SECTIONS[SECTION_OF[param]])[param]["unit"]
+    return "" if unit in ("", "1") else unit
+
+
+def plot_sweep(rows, param, path, xscale=1.0, xlabel=None, title=None):
+    """Plot MA1 and MZr against the parameter, two panels side by side.
+
+    Parameters
+    ----------
+    rows : list of dict
+        As returned by ``sweep``; failed runs are left out (and counted in
+        the title).
+    param : str
+    path : str or Path
+        PNG file to write.
+    xscale : float
+        Factor applied to the values for the x axis (1e-6 plots Pa as MPa).
+    xlabel, title : str, optional
+    """
+    # The object-oriented Figure renders with Agg without touching pyplot's
+    # global backend, so importing this module never changes a user's plots.
+    from matplotlib.figure import Figure
+    good = [row for row in rows if row["status"] == "ok"]
+    x = np.array([float(row["value"]) * xscale for row in good])
+    fig = Figure(figsize=(10, 4), layout="constrained")
+    axes = fig.subplots(1, 2)
+    unit = parameter_unit(param)
+    label = xlabel or (f"{param} ({unit})" if unit else param)
+    for ax, key, ylabel in ((axes[0], "MA1", "MA1 (m/s$^2$)"), (axes[1], "MZr", "MZr (mm)")):
+        y = np.array([row[key] for row in good])
+        ax.plot(x, y, "o-")
+        if y.size and np.ptp(y) < MIN_SPAN * np.mean(np.abs(y)):
+            # Autoscaling would blow round-off up to full height; a flat
+            # response should look flat.
+            centre, half = 0.5 * (y.max() + y.min()), 0.5 * MIN_SPAN * np.mean(np.abs(y))
+            ax.set_ylim(centre - half, centre + half)
+        ax.set_xlabel(label)
+        ax.set_ylabel(ylabel)
+        ax.grid(True, alpha=0.3)
+        ax.ticklabel_format(axis="y", useOffset=False)
+    bad = len(rows) - len(good)
+    heading = title or f"sweep of {param}"
+    fig.suptitle(heading + (f" ({bad} of {len(rows)} runs failed)" if bad else ""))
+    fig.savefig(path, dpi=110)
+
+
+# -- the sweep ----------------------------------------------------------------
+def sweep(param, values, solver="reference", algorithm="jacobi", overrides=None, config_path=None,
+          duration=None, jobs=None, out_dir="sweep", scheduler=None, progress=None):
+    """Run one simulation per value of one parameter, in parallel.
+
+    Parameters
+    ----------
+    param : str
+        A configuration parameter (flat name, e.g. 'beta4', 'E1', 'NM').
+    values : str or sequence
+        The values, in the parameter's SI unit; a string is read by ``parse_values``.
+    solver : 'reference' or 'cosim'
+    algorithm : str
+        Co-simulation algorithm: 'jacobi', 'gauss-seidel' or 'iterative'.
+    overrides : dict or list of 'NAME=VALUE', optional
+        Applied to the base configuration before ``param`` is set.
+    config_path : str, optional
+        A TOML file overriding the paper's parameters.
+    duration : float, optional
+        Simulated time (s).
+    jobs : int, optional
+        Worker processes (default ``os.cpu_count()``, never more than the
+        number of values). Ignored with ``scheduler``.
+    out_dir : str or Path
+        Where sweep.csv and sweep.png are written.
+    scheduler : str, optional
+        Address of a running Dask distributed scheduler to run on instead of
+        a local pool (same results).
+    progress : None, False or callable
+        None: a tqdm bar on a terminal, plain lines on stderr otherwise;
+        False: silent; a callable is called as ``progress(row, done, total)``
+        in this process after each run finishes.
+
+    Returns
+    -------
+    list of dict
+        One row per value in the order given: value, MA1 (m/s^2), MZr (mm),
+        wall_s (s), status ('ok' or 'failed'), error. ``failed(rows)`` lists
+        the failures.
+
+    Raises
+    ------
+    ParameterError, ConfigError
+        Before any run, for an unknown parameter, bad values, a bad base
+        configuration or option. A bad value for ``param`` is not raised:
+        its run fails and its row says why.
+    KeyboardInterrupt
+        Re-raised after cancelling the pending runs and writing the finished
+        rows to sweep.csv and sweep.png.
+    """
+    if param not in SECTION_OF:
+        raise ParameterError(f"unknown parameter {param!r}")
+    values = parse_values(values) if isinstance(values, str) else list(values)
+    if not values:
+        raise ParameterError("no values to sweep")
+    if solver not in SOLVERS:
+        raise ParameterError(f"solver {solver!r}: must be one of {', '.join(SOLVERS)}")
+    if solver == "cosim" and algorithm not in ALGORITHMS:
+        raise ParameterError(f"algorithm {algorithm!r}: must be one of {', '.join(ALGORITHMS)}")
+    if jobs is not None and (isinstance(jobs, bool) or int(jobs) != jobs or jobs < 1):
+        raise ParameterError(f"jobs={jobs!r}: must be an integer >= 1")
+    overrides = dict(overrides) if isinstance(overrides, dict) else parse_overrides(overrides)
+    if duration is not None:
+        overrides["duration"] = duration
+    config = load_config(config_path, overrides)
+    jobs = min(int(jobs or os.cpu_count() or 1), len(values))
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    csv_path = out / "sweep.csv"
+    if solver == "cosim":
+        # build the FMUs once here: workers building them at once would collide
+        from .build import ensure_fmus
+        ensure_fmus()
+    tasks = [(config, param, value, solver, algorithm) for value in values]
+    rows = [None] * len(values)
+    # Connect before the CSV is opened, so a wrong address leaves no empty table.
+    runs = _run_dask(tasks, _connect(scheduler)) if scheduler else _run_local(tasks, jobs)
+    update, close = _progress(progress, param, len(values))
+    interrupted = False
+    with open(csv_path, "w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow([param, *CSV_COLUMNS])
+        fh.flush()
+        try:
+            for done, (index, row) in enumerate(runs, start=1):
+                rows[index] = row
+                writer.writerow(_csv_row(row))
+                fh.flush()
+                update(row, done)
+        except KeyboardInterrupt:
+            interrupted = True
+        finally:
+            runs.close()  # cancels pending runs when the loop did not finish
+            close()
+    finished = [row for row in rows if row is not None]
+    # In completion order on disk so far; rewrite in the order of the values.
+    write_table(csv_path, param, finished)
+    plot_sweep(finished, param, out / "sweep.png")
+    if interrupted:
+        raise KeyboardInterrupt(f"sweep of {param} interrupted: {len(finished)} of "
+                                f"{len(values)} runs finished, written to {csv_path}")
+    return finished
+
+
+# -- command line ---------------------------------------------------------------
+def _print_rows(param, rows):
+    print(f"{param:>14s} {'MA1 (m/s^2)':>12s} {'MZr (mm)':>12s} {'wall (s)':>9s}  status")
+    for row in rows:
+        ok = row["status"] == "ok"
+        ma1, mzr = (f"{row['MA1']:12.6g}", f"{row['MZr']:12.6g}") if ok else (f"{'-':>12s}",) * 2
+        print(f"{_text(row['value']):>14s} {ma1} {mzr} {row['wall_s']:9.2f}  "
+              f"{row['status']}{'' if ok else ': ' + row['error']}")
+
+
+def cmd_sweep(args):
+    """``vrcosim sweep``: exit 0 when every run succeeded, 1 otherwise."""
+    rows = sweep(args.param, args.values, solver=args.solver, algorithm=args.algorithm,
+                 overrides=args.overrides, config_path=args.config, duration=args.duration,
+                 jobs=args.jobs, out_dir=args.out, scheduler=args.scheduler)
+    _print_rows(args.param, rows)
+    out = Path(args.out)
+    print(f"wrote {out / 'sweep.csv'} and {out / 'sweep.png'}")
+    bad = failed(rows)
+    if bad:
+        print(f"vrcosim: error: {len(bad)} of {len(rows)} runs failed (see {out / 'sweep.csv'})",
+              file=sys.stderr)
+        return 1
+    return 0
+
+
+def cmd_paper(args):
+    """``vrcosim paper``: exit 0 when every run succeeded, 1 otherwise."""
+    from .report import paper
+    summary = paper(out_dir=args.out, quick=args.quick, jobs=args.jobs, scheduler=args.scheduler)
+    for item in summary["conclusions"]:
+        print(f"{item['verdict']:>14s}  {item['conclusion']}")
+    print(f"wrote {summary['html']} and {summary['markdown']} "
+          f"({summary['runs']} runs, wall {summary['wall_s']:.0f} s)")
+    if summary["failed"]:
+        print(f"vrcosim: error: {summary['failed']} of {summary['runs']} runs failed "
+              f"(see the report)", file=sys.stderr)
+        return 1
+    return 0
+
+
+def register_commands(subparsers):
+    """Add the ``sweep`` and ``paper`` subcommands to an argparse subparsers object.
+
+    Returns {"sweep": handler, "paper": handler}; each handler(args) returns
+    the exit code.
+    """
+    p = subparsers.add_parser("sweep", help="one run per value of one parameter, in parallel")
+    p.add_argument("--param", required=True, metavar="NAME", help="parameter to sweep, e.g. beta4")
+    p.add_argument("--values", required=True, metavar="SPEC",
+                   help="'0,0.5,1' or 'START:STOP:COUNT', SI units (write --values=-1:1:3 "
+                        "for a spec starting with a minus sign)")
+    p.add_argument("--solver", choices=SOLVERS, default="reference")
+    p.add_argument("--algorithm", choices=ALGORITHMS, default="jacobi",
+                   help="co-simulation algorithm (--solver cosim)")
+    p.add_argument("--set", dest="overrides", metavar="NAME=VALUE", action="append", default=[],
+                   help="override one parameter of the base configuration (repeatable)")
+    p.add_argument("--config", metavar="FILE.toml", help="TOML overriding the paper's parameters")
+    p.add_argument("--duration", type=float, metavar="S", help="simulated time (s)")
+    p.add_argument("--jobs", type=int, metavar="N", help="worker processes (default: all cores)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run on this Dask distributed scheduler, e.g. tcp://host:8786")
+    p.add_argument("--out", default="sweep", metavar="DIR", help="output directory (sweep)")
+
+    p = subparsers.add_parser("paper", help="reproduce the paper's parameter study (figs. 2-11) "
+                                            "as an HTML and Markdown report")
+    p.add_argument("--out", default="report", metavar="DIR", help="output directory (report)")
+    p.add_argument("--quick", action="store_true",
+                   help="fewer points and fewer modes: minutes instead of about an hour")
+    p.add_argument("--jobs", type=int, metavar="N", help="worker processes (default: all cores)")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="run on this Dask distributed scheduler")
+    return {"sweep": cmd_sweep, "paper": cmd_paper}
