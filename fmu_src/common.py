@@ -23,8 +23,14 @@ fmi2Discard. exitInitializationMode (and an output read in initialization
 mode, and setFMUstate) ignore a return value in pythonfmu 0.7.0, so a failure
 there is an exception, returned as fmi2Fatal with the exception's message in
 the log; see ModelSlave._raise_to_host for what keeps the host alive after it.
+fmi2Error cannot be had there: pythonfmu's C++ side calls these methods as
+void functions and turns any Python exception into a cppfmu::FatalError,
+which its fmi2ExitInitializationMode returns as fmi2Fatal (fmi2Error is
+returned only for a C++ exception of another type, which Python code cannot
+raise); doStep's False is its only non-fatal failure, fmi2Discard.
 pythonfmu 0.7.0 forwards log messages only to an instance created with
-loggingOn = true.
+loggingOn = true. A successful start logs, at fmi2OK, the sub-step and the
+largest stable step.
 """
 import ctypes
 import dataclasses
@@ -96,6 +102,10 @@ class Signal:
 
     def describe(self, index):
         return self.description.format(i=index + 1, tire=TIRE_NAMES[index % TIRES])
+
+
+def _when(when, message):
+    return message if when is None else f"{when}: {message}"
 
 
 def describe_error(exc):
@@ -178,24 +188,27 @@ class ModelSlave(Fmi2Slave):
         for n, value in zip(tire_names(name), values):
             setattr(self, n, float(value))
 
-    def _read_inputs(self, when):
+    def _read_inputs(self, when=None):
+        """The inputs, shape (len(inputs), 4); a non-finite one raises,
+        ``when`` (if given) opening the message."""
         u = np.array([[getattr(self, n) for n in sig.names] for sig in self.inputs], dtype=float)
         bad = ~np.isfinite(u)
         if bad.any():
             i, j = np.argwhere(bad)[0]
             name = self.inputs[i].names[j]
-            raise SimulationError(f"{when}: input {name} = {float(u[i, j])!r} is not finite")
+            raise SimulationError(_when(when, f"input {name} = {float(u[i, j])!r} is not finite"))
         return u
 
-    def _check_finite(self, when):
+    def _check_finite(self, when=None):
         names = [n for sig in self.outputs for n in sig.names]
         values = np.array([getattr(self, n) for n in names])
         if not np.isfinite(values).all():
             name = names[int(np.flatnonzero(~np.isfinite(values))[0])]
-            raise SimulationError(f"{when}: output {name} = {getattr(self, name)!r} is not finite "
-                                  "(the model diverged)")
+            raise SimulationError(_when(when, f"output {name} = {getattr(self, name)!r} is not "
+                                              "finite (the model diverged)"))
         if not np.isfinite(self.model.state.a).all():
-            raise SimulationError(f"{when}: the model state is not finite (the model diverged)")
+            raise SimulationError(_when(when, "the model state is not finite (the model "
+                                              "diverged)"))
 
     @property
     def time(self):
@@ -214,6 +227,7 @@ class ModelSlave(Fmi2Slave):
         self.params = [cls(**{name: getattr(self, name) for name in field_specs(cls)})
                        for cls in self.all_parameter_classes()]
         self.model = self.make_model(*self.params[:-1])
+        self._stable_step = self.model.max_stable_step()
         self._built_from = values
 
     @property
@@ -243,17 +257,19 @@ class ModelSlave(Fmi2Slave):
         when = f"{when} at t = {self._start_time:.9g} s"
         try:
             self._build()
-            u = self._read_inputs(when)
+            u = self._read_inputs()
             self.publish(self._start_time, self.start_model(u))
             self._prev = u
             self._clock = (self._start_time, 0, None)
             self._failure = None
-            self._check_finite(when)
+            self._check_finite()
             self._start_key = key
         except Exception as exc:
             self.model = self._start_key = None
             self._failure = f"{when} failed: {describe_error(exc)}"
             self._raise_to_host(exc, self._failure)
+        self.log(f"{when}: started (sub-steps of at most {self.step_size:g} s; largest "
+                 f"stable step {self._stable_step:.6g} s)")
 
     def _raise_to_host(self, exc, message):
         """Fail the current FMI call the only way pythonfmu 0.7.0 allows: an
@@ -317,7 +333,9 @@ class ModelSlave(Fmi2Slave):
             self.publish(self.time, result)
             self._check_finite(f"at t = {self.time:.9g} s")
         except Exception as exc:
-            self._failure = f"at t = {t_end:.9g} s: {exc}"
+            message = describe_error(exc)
+            self._failure = message if message.startswith("at t = ") else \
+                f"at t = {t_end:.9g} s: {message}"
             raise
 
     # -- FMU state -----------------------------------------------------------------

@@ -172,8 +172,9 @@ def build_parser():
     p = sub.add_parser("build", help="build Vehicle.fmu and Pavement.fmu")
     p.add_argument("--out", default="build/fmus", metavar="DIR")
 
-    from . import sweep
+    from . import sweep, toolchains
     COMMANDS.update(sweep.register_commands(sub))
+    COMMANDS.update(toolchains.register_commands(sub))
     return parser
 
 
@@ -189,6 +190,12 @@ def main(argv=None):
             raise
         print(f"vrcosim: error: {exc}", file=sys.stderr)
         return 2
+    except MemoryError:
+        if args.debug:
+            raise
+        print("vrcosim: error: out of memory: the configured problem (NM x NN modes, "
+              "duration / dt rows) does not fit; lower NM, NN or the duration", file=sys.stderr)
+        return 1
     except (SimulationError, VrcosimError, OSError) as exc:
         if args.debug:
             raise

@@ -66,11 +66,20 @@ def read_toml(path):
         raise ConfigError(f"configuration file {str(path)!r} not found") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"configuration file {str(path)!r} is not valid TOML: {exc}") from None
+    except OSError as exc:
+        raise ConfigError(f"configuration file {str(path)!r} cannot be read: "
+                          f"{exc.strerror or exc}") from None
     values = {}
     for section, table in data.items():
-        if section not in SECTIONS or not isinstance(table, dict):
+        if section in SECTION_OF and section not in SECTIONS:
+            raise ConfigError(f"{path.name}: parameter {section!r} must be in the section "
+                              f"[{SECTION_OF[section]}]")
+        if section not in SECTIONS:
             raise ConfigError(f"{path.name}: unknown section [{section}] (known: "
                               f"{', '.join(SECTIONS)})")
+        if not isinstance(table, dict):
+            raise ConfigError(f"{path.name}: [{section}] must be a table of parameters, "
+                              f"not {table!r}")
         for name, value in table.items():
             if SECTION_OF.get(name) != section:
                 where = f" (it belongs in [{SECTION_OF[name]}])" if name in SECTION_OF else ""

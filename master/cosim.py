@@ -5,6 +5,14 @@ Config as the reference solver, makes the start consistent with the same
 start-up loop, and steps them with a coupling algorithm at a fixed
 communication step H (default: the reference solver's dt), recording the
 reference solver's columns at every communication point.
+
+How the run starts (``start``): ``"loop"`` (default) runs the start-up loop
+in initialization mode; ``"generic"`` starts the way a generic master does
+with an exported system (master/toolchains.py): the FMU inputs get the start
+values the loop would end with (``start_inputs``), initialization mode is
+left at once, and the first step's inputs are the outputs read after it;
+``"fmpy-ssp"`` is ``"generic"`` with the first step's inputs 0, as fmpy
+0.3.32's SSP loop (its connectors all start at 0). See docs/TOOLCHAINS.md.
 """
 import dataclasses
 import time as _time
@@ -14,7 +22,7 @@ import numpy as np
 
 from vrcommon.errors import ParameterError, SimulationError
 from vehicle_fmu import Vehicle
-from pavement_fmu import RoadProfile
+from pavement_fmu import Pavement, RoadProfile
 from .algorithms import make_algorithm
 from .coupling import CONNECTIONS, FORCES, PAVEMENT_TO_VEHICLE, POSITIONS, consistent_start
 from .observers import RecordingObserver
@@ -45,9 +53,56 @@ def fmu_parameters(config):
     return vehicle, pavement
 
 
-def initialize(slaves):
-    """Consistent start of the coupled FMUs in initialization mode (the same
-    start-up loop as the reference solver), then leave initialization."""
+def start_inputs(config, vehicle_values=None):
+    """The inputs the FMUs hold when the start-up loop of :func:`initialize`
+    ends, computed with the plain models (the same calls in the same order as
+    the FMUs make in the loop, so the same numbers): {"vehicle": {zc1..,
+    vzc1..}, "pavement": {Ft1.., xt1.., yt1.., vxt1..}}. An FMU whose inputs
+    start at these values starts consistently without any exchange in
+    initialization mode. ``vehicle_values``: fmu_parameters(config)[0]
+    (computed when omitted)."""
+    if vehicle_values is None:
+        vehicle_values = fmu_parameters(config)[0]
+    vehicle, pavement = Vehicle(config.vehicle), Pavement(config.pavement)
+    x, y, vx = vehicle.contact_positions(0.0)
+    z = v = None
+    if not vehicle_values["start_at_rest"]:
+        z = np.array([vehicle_values[n] for n in VEHICLE_START])
+        v = np.array([vehicle_values[n] for n in VEHICLE_START_RATE])
+    last = {}
+
+    def vehicle_forces(zc, vzc):
+        last["vehicle"] = np.concatenate([zc, vzc])
+        return vehicle.output_forces(vehicle.start(zc, vzc, z, v))
+
+    def pavement_surface(force):
+        force = np.zeros(4) if force is None else np.asarray(force, dtype=float)
+        last["pavement"] = force
+        pavement.start(force, x, y)
+        zc, vzc, _ = pavement.contact(x, y, vx)
+        return zc, vzc
+
+    consistent_start(vehicle_forces, pavement_surface)
+    return {"vehicle": dict(zip(PAVEMENT_TO_VEHICLE, map(float, last["vehicle"]))),
+            "pavement": dict(zip(FORCES + POSITIONS,
+                                 map(float, np.concatenate([last["pavement"], x, y, vx]))))}
+
+
+START_MODES = ("loop", "generic", "fmpy-ssp")
+
+
+def initialize(slaves, start="loop", inputs=None):
+    """Start the coupled FMUs in initialization mode, then leave it.
+
+    ``start="loop"``: the consistent start-up loop (the same as the reference
+    solver's). Otherwise the inputs are set to ``inputs`` ({slave: {name:
+    value}}, see :func:`start_inputs`) and initialization is left at once.
+    """
+    if start != "loop":
+        for name, slave in slaves.items():
+            slave.set_inputs(inputs[name])
+            slave.exit_initialization()
+        return
     vehicle, pavement = slaves["vehicle"], slaves["pavement"]
     positions = dict(zip(POSITIONS, vehicle.get_outputs(POSITIONS)))
 
@@ -66,12 +121,13 @@ def initialize(slaves):
         slave.exit_initialization()
 
 
-def open_slaves(config, fmu_dir=None):
-    """Instantiate both FMUs (built on demand) in initialization mode."""
+def open_slaves(config, fmu_dir=None, values=None):
+    """Instantiate both FMUs (built on demand) in initialization mode;
+    ``values``: fmu_parameters(config), computed when omitted."""
     from .build import ensure_fmus
     from .slaves import FMUSlave
     vehicle_path, pavement_path = ensure_fmus(fmu_dir)
-    vehicle_values, pavement_values = fmu_parameters(config)
+    vehicle_values, pavement_values = fmu_parameters(config) if values is None else values
     slaves = {}
     try:
         slaves["vehicle"] = FMUSlave(vehicle_path, "vehicle")
@@ -91,7 +147,7 @@ def close_slaves(slaves):
 
 
 def run_cosim(config, algorithm="jacobi", step=None, extrapolation=None, fmu_dir=None,
-              observer=None, **options):
+              observer=None, start="loop", **options):
     """Co-simulate the configured system.
 
     Parameters
@@ -100,6 +156,7 @@ def run_cosim(config, algorithm="jacobi", step=None, extrapolation=None, fmu_dir
     algorithm : 'jacobi', 'gauss-seidel' or 'iterative'
     step : communication step H (s); default config.simulation.dt
     extrapolation : 0, 1 or 2 (default 0; the iterative scheme's first guess: 1)
+    start : 'loop', 'generic' or 'fmpy-ssp' (module docstring)
     options : passed to the algorithm (order, tolerance, max_iterations)
 
     Returns (rows, summary) like run_reference, the summary with
@@ -111,14 +168,24 @@ def run_cosim(config, algorithm="jacobi", step=None, extrapolation=None, fmu_dir
     if not step > 0:
         raise ParameterError(f"parameter step={step!r} is out of range: must be > 0 s")
     steps = int(round(sim.duration / step))
+    if steps < 1:
+        raise ParameterError(f"parameter step={step!r} s is out of range: the duration "
+                             f"{sim.duration!r} s holds no step of it")
+    if start not in START_MODES:
+        raise ParameterError(f"unknown start {start!r} (known: {', '.join(START_MODES)})")
     wall0 = _time.perf_counter()
     observer = observer if observer is not None else RecordingObserver(steps + 1)
-    slaves = open_slaves(config, fmu_dir)
+    values = fmu_parameters(config)
+    inputs = None if start == "loop" else start_inputs(config, values[0])
+    slaves = open_slaves(config, fmu_dir, values)
     max_iterations = 1
     try:
         alg = make_algorithm(algorithm, slaves, CONNECTIONS, step, extrapolation, **options)
-        initialize(slaves)
+        initialize(slaves, start, inputs)
         alg.initialize()
+        if start == "fmpy-ssp":
+            for extrapolator in alg.extrapolators.values():
+                extrapolator.set_state([np.zeros_like(extrapolator.history[0])])
         observer.observe(0.0, slaves)
         for n in range(steps):
             report = alg.do_step(n)

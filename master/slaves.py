@@ -4,10 +4,15 @@ An algorithm touches a slave only through this interface (after OSP
 libcosim's ``slave``): ``set_inputs``, ``get_outputs``, ``do_step``,
 ``get_state``/``set_state``/``free_state``, and ``name``. :class:`FMUSlave`
 implements it over fmpy's ``FMU2Slave`` and turns every failed FMI call into a
-:class:`SimulationError` that names the FMU, the function and the time; FMU
-log messages go to Python logging under ``vrcosim.fmu.<name>``.
+:class:`SimulationError` that names the FMU, the function and the time, in
+one line; every FMU log message goes to Python logging under
+``vrcosim.fmu.<name>`` as ``[category] message``, at the level of its status
+(fmi2OK: INFO, fmi2Warning/fmi2Discard: WARNING, fmi2Error: ERROR, fmi2Fatal:
+CRITICAL).
 """
+import ast
 import logging
+import re
 import shutil
 import tempfile
 
@@ -19,8 +24,31 @@ from fmpy import calloc, free
 
 from vrcommon.errors import ParameterError, SimulationError
 
-_STATUS_LEVEL = {0: logging.DEBUG, 1: logging.WARNING, 2: logging.WARNING, 3: logging.ERROR,
+_STATUS_LEVEL = {0: logging.INFO, 1: logging.WARNING, 2: logging.WARNING, 3: logging.ERROR,
                  4: logging.CRITICAL, 5: logging.INFO}
+
+#: pythonfmu 0.7.0 reports an exception raised by the slave (fmi2Fatal) as
+#: "Fatal py exception encountered: [call] PyObject_CallMethod\nType('message')"
+_PYTHONFMU_FATAL = re.compile(r"Fatal py exception encountered: \[(?P<call>[^\]]*)\][^\n]*\n"
+                              r"(?P<type>[\w.]+)\((?P<args>.*)\)\s*$", re.S)
+
+
+def fmu_message(text):
+    """An FMU log message as one line: pythonfmu's wrapper around an
+    exception is reduced to the exception's own message."""
+    match = _PYTHONFMU_FATAL.match(text)
+    if match:
+        try:
+            args = ast.literal_eval(match["args"])
+        except (ValueError, SyntaxError):
+            args = match["args"]
+        message = args[0] if isinstance(args, tuple) and args else args
+        if not isinstance(message, str) or not message:
+            message = f"{match['type']}: {message!r}"
+        elif match["type"] not in ("SimulationError", "ParameterError", "VrcosimError"):
+            message = f"{match['type']}: {message}"
+        text = message
+    return " ".join(text.split())
 
 
 class FMUSlave:
@@ -54,10 +82,14 @@ class FMUSlave:
 
     # -- errors and logging ------------------------------------------------------
     def _on_log(self, _env, _instance, status, category, message):
-        text = message.decode("utf-8", "replace") if message else ""
+        text = fmu_message(message.decode("utf-8", "replace") if message else "")
         cat = category.decode("utf-8", "replace") if category else ""
         self.messages.append((cat, status, text))
-        self._log.log(_STATUS_LEVEL.get(status, logging.INFO), "[%s] %s", cat, text)
+        level = _STATUS_LEVEL.get(status, logging.INFO)
+        if cat:
+            self._log.log(level, "[%s] %s", cat, text)
+        else:
+            self._log.log(level, "%s", text)
 
     def last_error(self):
         """Text of the FMU's last error-level log message, or ''."""

@@ -49,7 +49,10 @@ def damper_force(rate, csl, beta4, exponent):
     p = ``exponent`` (1.25 in the paper, 1 for a linear damper); beta4 > 0
     makes rebound (extension) stiffer than compression.
     """
-    return csl * (1.0 + beta4 * np.sign(rate)) * np.abs(rate) ** (exponent - 1.0) * rate
+    # sgn(v) |v|^p rather than |v|^(p-1) v: the same for p >= 1, and finite
+    # at v = 0 for p < 1 too
+    direction = np.sign(rate)
+    return csl * (1.0 + beta4 * direction) * direction * np.abs(rate) ** exponent
 
 
 class Vehicle:
