@@ -1,7 +1,9 @@
 """Mode-convergence study: MZr and MA1 of the baseline against NM x NN.
 
 The truncation is set by a wavenumber cut-off c / l, with l = (D/K)^(1/4) the
-plate's characteristic length: NM = c L / (pi l), NN = c B / (pi l).
+plate's characteristic length: NM = c L / (pi l), NN = c B / (pi l)
+(master.modes.modes_for_cutoff; ``vrcosim modes`` / master.modes.modes find
+the smallest cut-off within a target of the extrapolated converged MZr).
 Prints a Markdown table (docs/MODEL.md quotes it).
 
     python benchmarks/mode_convergence.py [--cutoffs 1,2,3,4,5,6] [--duration 2]
@@ -9,20 +11,10 @@ Prints a Markdown table (docs/MODEL.md quotes it).
 import argparse
 import time
 
-import numpy as np
-
 from master.config import load_config
+from master.modes import modes_for_cutoff
 from master.reference import run_reference
 from pavement_fmu import Pavement
-
-
-def modes_for_cutoff(config, cutoff):
-    """(NM, NN) reaching wavenumber cutoff / l on the configured plate."""
-    pav = Pavement(config.pavement.__class__(**{**config.pavement.__dict__, "NM": 1, "NN": 1}))
-    p = config.pavement
-    length = (pav.section.bending_stiffness / p.K) ** 0.25
-    return (max(1, int(round(cutoff * p.L / (np.pi * length)))),
-            max(1, int(round(cutoff * p.B / (np.pi * length)))))
 
 
 def main(argv=None):

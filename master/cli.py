@@ -172,7 +172,8 @@ def build_parser():
     p = sub.add_parser("build", help="build Vehicle.fmu and Pavement.fmu")
     p.add_argument("--out", default="build/fmus", metavar="DIR")
 
-    from . import sweep, toolchains
+    from . import modes, sweep, toolchains
+    COMMANDS.update(modes.register_commands(sub))
     COMMANDS.update(sweep.register_commands(sub))
     COMMANDS.update(toolchains.register_commands(sub))
     return parser

@@ -11,14 +11,106 @@ a_m = m pi / L, b_n = n pi / B. Per mode (diagonal Galerkin, eq. 11/15):
 Every modal array has shape (NM, NN). The sine products are separable, so
 evaluating w at the tires and projecting the tire forces are two small
 matrix products, never a loop over modes.
+
+The per-mode force laws are the module-level functions below
+(:func:`cubic_force`, :func:`restoring_force`, :func:`nonlinear_force`,
+:func:`modal_acceleration`): plain arithmetic that this numpy path applies
+to whole arrays and the fused kernels of :mod:`pavement_fmu.kernels`
+compile for one mode at a time, so the equations are written once. This
+module is the readable reference; ``fast_kernel`` (default) runs the same
+step through :class:`pavement_fmu.kernels.FusedModes`, one pass over the
+modes per step, tested equal to this path
+(``tests/test_kernels.py::test_fused_kernel_equals_the_numpy_path_*``).
 """
 import numpy as np
 
 from vrcommon.errors import SimulationError
-from vrcommon.integrators import ZhaiState, rk4_affine_coefficients, zhai_stability_limit
-from .params import PavementParams
+from vrcommon.integrators import (ExponentialState, ZhaiState, relaxation_coefficients,
+                                  rk4_affine_coefficients, zhai_stability_limit)
+from .params import EXPONENTIAL, PavementParams
 from .plate import burgers_relaxation, plate_section
 from .road import RoadProfile
+
+# -- per-mode force laws (eq. 14, 15), shared with pavement_fmu.kernels -----------------------
+# Each is self-contained arithmetic (no calls), so numba compiles it unchanged.
+def cubic_force(u, c1, c2, c3):
+    """c1 U + c2 U^2 + c3 U^3 by Horner: the internal force K1 U + K2 U^2 + K3 U^3
+    (N) with the modal stiffnesses, the hereditary strain G (eq. 14) with A1..A3."""
+    return u * (c1 + u * (c2 + u * c3))
+
+
+def restoring_force(u, v, hereditary, damping, k1, k2, k3):
+    """Every modal force of eq. (15) but inertia and load, on the right-hand side:
+    -(C U' + K1 U + K2 U^2 + K3 U^3) - (X1 + X2) (N)."""
+    return -(damping * v + u * (k1 + u * (k2 + u * k3))) - hereditary
+
+
+def nonlinear_force(u, hereditary, k2, k3):
+    """The part of :func:`restoring_force` outside the linear oscillator
+    M U'' + C U' + K1 U: -(K2 U^2 + K3 U^3) - (X1 + X2) (N); the exponential
+    integrator takes it (plus the load) explicitly."""
+    return -(u * (u * (k2 + u * k3))) - hereditary
+
+
+def modal_acceleration(load, restoring, inverse_mass):
+    """Eq. (15) solved for U'' (m/s^2): (R + restoring force) / M, with 1/M given
+    (a product: a division per mode would cost more than the rest of the step)."""
+    return (load + restoring) * inverse_mass
+
+
+def modal_coefficients(a2, b2, s3x, s3y, c):
+    """Modal coefficients of mode (m, n), eq. (10)-(13), diagonal Galerkin.
+
+    a2 = a_m^2, b2 = b_n^2 (1/m^2); s3x = S3(m, L), s3y = S3(n, B) (m), the
+    sine-cube integrals; c = Pavement.coefficient_constants. Returns
+    (K1, K2, K3, A1, A2, A3): the linear (N/m), quadratic (N/m^2) and cubic
+    (N/m^3) modal stiffnesses and the asphalt's share per unit modulus
+    G = A1 U + A2 U^2 + A3 U^3 of the hereditary term (docs/MODEL.md 3.2-3.3):
+
+        K1 = LB/4 (D k^4 + K),  k^2 = a^2 + b^2
+        K2 = Q1 beta5 I3 [a^6 + b^6 + nu1 a^2 b^2 (a^2 + b^2)] S3(m,L) S3(n,B)
+        K3 = 9LB/64 {beta6 I4 [Q1 (a^8 + b^8 + nu1 a^2 b^2 (a^4 + b^4)) + 16 G1 a^4 b^4] + beta7 K}
+        A1 = LB/4 k^4 D_asphalt / E1,  A2 = K2 / E1,  A3 = (K3 - 9LB/64 beta7 K) / E1
+
+    The numpy path evaluates it on (NM, 1) x (1, NN) arrays once; the fused
+    kernels evaluate it per mode from the row and column factors, so they
+    read no coefficient arrays.
+    """
+    (area4, bending, foundation, quad_c, cubic_c, q1, nu1, shear16, foundation3, asphalt_c,
+     inv_e1) = c
+    k2 = a2 + b2
+    k4 = k2 * k2
+    ab = a2 * b2
+    a4 = a2 * a2
+    b4 = b2 * b2
+    quad = quad_c * (s3x * s3y) * ((a4 * a2 + b4 * b2) + nu1 * ab * k2)
+    cubic = cubic_c * (q1 * ((a4 * a4 + b4 * b4) + nu1 * ab * (a4 + b4)) + shear16 * (ab * ab))
+    return (area4 * (bending * k4 + foundation), quad, cubic + foundation3,
+            asphalt_c * k4, quad * inv_e1, cubic * inv_e1)
+
+
+def _mode_sines(positions, base, count, block=64):
+    """sin(k base p) for k = 1..count at each position p: shape (len(p), count).
+
+    Positions that coincide (tires side by side share x) are evaluated once,
+    and long series by angle addition in blocks, sin((i B + j) t) =
+    sin(i B t) cos(j t) + cos(i B t) sin(j t): 2 (B + count/B) sines and
+    cosines per position instead of count, to a few ulp.
+    """
+    unique, index = [], []
+    for value in np.asarray(positions, dtype=float).tolist():
+        if value not in unique:
+            unique.append(value)
+        index.append(unique.index(value))
+    theta = np.array(unique)[:, None] * base
+    if count <= 4 * block:
+        return np.sin(theta * np.arange(1, count + 1))[index]
+    j = np.arange(block)
+    i = np.arange((count + block) // block) * block
+    sj, cj = np.sin(theta * j), np.cos(theta * j)
+    si, ci = np.sin(theta * i), np.cos(theta * i)
+    s = si[:, :, None] * cj[:, None, :] + ci[:, :, None] * sj[:, None, :]
+    return s.reshape(len(unique), -1)[:, 1:count + 1][index]
 
 
 def _odd_sine_cube_integral(k, length):
@@ -42,41 +134,76 @@ class Pavement:
         n = np.arange(1, p.NN + 1)
         self.wavenumber_x = m * np.pi / p.L          # 1/m, shape (NM,)
         self.wavenumber_y = n * np.pi / p.B          # 1/m, shape (NN,)
-        a2 = self.wavenumber_x[:, None] ** 2
-        b2 = self.wavenumber_y[None, :] ** 2
-        k4 = (a2 + b2) ** 2
         area4 = p.L * p.B / 4.0                      # int sin^2 sin^2 dA (m^2)
         area_quartic = 9.0 * p.L * p.B / 64.0        # int sin^4 sin^4 dA (m^2)
-        cube = (_odd_sine_cube_integral(m, p.L)[:, None]
-                * _odd_sine_cube_integral(n, p.B)[None, :])   # int sin^3 sin^3 dA (m^2)
         shear1 = s.q1 * (1.0 - p.nu1) / 2.0          # asphalt shear modulus G1 (Pa)
+        #: the scalars of modal_coefficients
+        self.coefficient_constants = (
+            area4, s.bending_stiffness, p.K, s.q1 * p.beta5 * s.i3_asphalt,
+            area_quartic * p.beta6 * s.i4_asphalt, s.q1, p.nu1, 16.0 * shear1,
+            area_quartic * p.beta7 * p.K, area4 * s.d_asphalt / p.E1, 1.0 / p.E1)
+        #: row factors (a_m^2, S3(m, L)), shape (2, NM), and column factors
+        #: (b_n^2, S3(n, B)), shape (2, NN), of modal_coefficients
+        self.row_factors = np.array([self.wavenumber_x ** 2, _odd_sine_cube_integral(m, p.L)])
+        self.col_factors = np.array([self.wavenumber_y ** 2, _odd_sine_cube_integral(n, p.B)])
+        (K1, K2, K3, A1, A2, A3) = modal_coefficients(
+            self.row_factors[0][:, None], self.col_factors[0][None, :],
+            self.row_factors[1][:, None], self.col_factors[1][None, :],
+            self.coefficient_constants)
 
         #: modal mass (kg) and damping (N s/m), the same for every mode
         self.modal_mass = area4 * s.rho_h
+        self.inverse_mass = 1.0 / self.modal_mass
         self.modal_damping = area4 * p.C
         #: linear modal stiffness (N/m): D k^4 plus the foundation, "D1 + LB/4 K"
-        self.modal_stiffness = area4 * (s.bending_stiffness * k4 + p.K)
+        self.modal_stiffness = K1
         #: quadratic (N/m^2) and cubic (N/m^3) modal stiffness, diagonal Galerkin
-        quad_plate = (s.q1 * p.beta5 * s.i3_asphalt * cube
-                      * (a2 ** 3 + b2 ** 3 + p.nu1 * a2 * b2 * (a2 + b2)))
-        cubic_plate = (area_quartic * p.beta6 * s.i4_asphalt
-                       * (s.q1 * (a2 ** 4 + b2 ** 4 + p.nu1 * a2 * b2 * (a2 ** 2 + b2 ** 2))
-                          + 16.0 * shear1 * a2 ** 2 * b2 ** 2))
-        self.modal_stiffness2 = quad_plate
-        self.modal_stiffness3 = cubic_plate + area_quartic * p.beta7 * p.K
+        self.modal_stiffness2 = K2
+        self.modal_stiffness3 = K3
         #: asphalt share per unit modulus (m^2, m, 1/m): G = A1 U + A2 U^2 + A3 U^3
-        self.hereditary_coef = (area4 * k4 * s.d_asphalt / p.E1,
-                                quad_plate / p.E1, cubic_plate / p.E1)
+        self.hereditary_coef = (A1, A2, A3)
         A, alpha, B, beta = burgers_relaxation(p.E1, p.E3, p.eta2, p.eta3)
         self.burgers = dict(A=A, alpha=alpha, B=B, beta=beta)
         self._relax_rate = np.array([alpha, beta])[:, None, None]
         self._relax_gain = np.array([A * alpha, B * beta])[:, None, None]
         shape = (p.NM, p.NN)
-        self.state = ZhaiState(np.zeros(shape), np.zeros(shape), np.zeros(shape))
+        self.exponential = p.integrator == EXPONENTIAL
+        self._state = self._new_state(np.zeros(shape), np.zeros(shape), np.zeros(shape))
         #: hereditary internal variables X1, X2 (N), stacked: shape (2, NM, NN)
-        self.internal = np.zeros((2,) + shape)
+        self._internal = np.zeros((2,) + shape)
         self._rk4_cache = (None, None, None)
-        self._shape_cache = (None, None, None, None)
+        self._relax_cache = (None, None, None, None)
+        self._shape_cache = ((None, None), (None, None))
+        #: the fused kernel (pavement_fmu.kernels.FusedModes) or None: the numpy path
+        self.fast = None
+        if p.fast_kernel:
+            from . import kernels
+            if kernels.available():
+                self.fast = kernels.FusedModes(self)
+            else:
+                kernels.warn_unavailable()
+
+    def _new_state(self, U, V, third):
+        """The integrator's state: ZhaiState(U, U', U'') or ExponentialState(U, U', f)."""
+        if self.exponential:
+            return ExponentialState(U, V, third, self.modal_mass, self.modal_damping,
+                                    self.modal_stiffness)
+        return ZhaiState(U, V, third)
+
+    @property
+    def state(self):
+        """The modal integrator state: :class:`ZhaiState` (U, U', U'') or, with
+        ``integrator = 1``, :class:`ExponentialState` (U, U', f)."""
+        if self.fast is not None:
+            return self.fast.state()
+        return self._state
+
+    @property
+    def internal(self):
+        """Hereditary internal variables X1, X2 (N), shape (2, NM, NN)."""
+        if self.fast is not None:
+            self.fast.sync()
+        return self._internal
 
     # -- stiffness and stability ---------------------------------------------
     @property
@@ -88,7 +215,16 @@ class Pavement:
         return np.sqrt(self.modal_stiffness / self.modal_mass)
 
     def max_stable_step(self):
-        """Largest Zhai step (s) for the highest linear mode, damping included."""
+        """Largest stable step (s).
+
+        Zhai: the stability limit for the highest linear mode, damping
+        included. Exponential: none (infinite): the linear oscillators and
+        the hereditary relaxation are integrated exactly, and the explicit
+        feedback of the hereditary force on a mode has a gain below one at any
+        step (docs/PERFORMANCE.md); the vehicle's own limit still applies.
+        """
+        if self.exponential:
+            return np.inf
         omega = self.natural_frequencies()
         omega_max = omega.max()
         zeta = self.modal_damping / (2.0 * self.modal_mass * omega_max)
@@ -100,17 +236,23 @@ class Pavement:
         p = self.params
         x = np.asarray(x, dtype=float)
         y = np.asarray(y, dtype=float)
-        cx, cy, sx, sy = self._shape_cache
-        if cx is not None and np.array_equal(cx, x) and np.array_equal(cy, y):
+        # cached by the bytes of the positions: asked for three times a step,
+        # and the tires' y rarely changes
+        kx, ky = x.tobytes(), y.tobytes()
+        (cx, sx), (cy, sy) = self._shape_cache
+        if cx == kx and cy == ky:
             return sx, sy
-        off = (x < 0) | (x > p.L) | (y < 0) | (y > p.B) | ~np.isfinite(x) | ~np.isfinite(y)
-        if off.any():
+        # min/max are NaN for a NaN position, and NaN fails every comparison
+        if not (x.min() >= 0.0 and x.max() <= p.L and y.min() >= 0.0 and y.max() <= p.B):
+            off = (x < 0) | (x > p.L) | (y < 0) | (y > p.B) | ~np.isfinite(x) | ~np.isfinite(y)
             i = int(np.flatnonzero(off)[0])
             raise SimulationError(f"tire {i + 1} at (x, y) = ({x[i]:.6g}, {y[i]:.6g}) m is off "
                                   f"the plate [0, {p.L:g}] x [0, {p.B:g}] m")
-        sx = np.sin(np.outer(x, self.wavenumber_x))
-        sy = np.sin(np.outer(y, self.wavenumber_y))
-        self._shape_cache = (x.copy(), y.copy(), sx, sy)
+        if cx != kx:
+            sx = _mode_sines(x, np.pi / p.L, p.NM)
+        if cy != ky:
+            sy = _mode_sines(y, np.pi / p.B, p.NN)
+        self._shape_cache = ((kx, sx), (ky, sy))
         return sx, sy
 
     def modal_load(self, force, x, y):
@@ -132,24 +274,38 @@ class Pavement:
         zc = r(x) - w; vzc = r'(x) vx - dw/dt, with the partial dw/dt of the
         paper (the convective term w_x vx is left out, see docs/MODEL.md).
         """
-        w, w_rate = self.deflection(x, y)
+        if self.fast is not None:
+            w, w_rate = self.fast.contact(x, y)
+        else:
+            w, w_rate = self.deflection(x, y)
         r, r_rate = self.road.rigid_surface(x, vx)
         return r - w, r_rate - w_rate, w
 
     # -- modal dynamics --------------------------------------------------------
     def hereditary_strain(self, U):
         """G = A1 U + A2 U^2 + A3 U^3, the asphalt strain measure per mode (m^2 ... )."""
-        a1, a2, a3 = self.hereditary_coef
-        return U * (a1 + U * (a2 + U * a3))
+        return cubic_force(U, *self.hereditary_coef)
 
     def internal_force(self, U):
         """K1 U + K2 U^2 + K3 U^3 (N)."""
-        return U * (self.modal_stiffness + U * (self.modal_stiffness2 + U * self.modal_stiffness3))
+        return cubic_force(U, self.modal_stiffness, self.modal_stiffness2, self.modal_stiffness3)
+
+    def hereditary_force(self, internal):
+        """X1 + X2 (N), or 0 for an elastic asphalt."""
+        return internal[0] + internal[1] if self.params.viscoelastic else 0.0
 
     def acceleration(self, U, V, internal, load):
         """Modal accelerations (m/s^2), eq. (15) solved for U''."""
-        hereditary = internal[0] + internal[1] if self.params.viscoelastic else 0.0
-        return (load - self.modal_damping * V - self.internal_force(U) - hereditary) / self.modal_mass
+        restoring = restoring_force(U, V, self.hereditary_force(internal), self.modal_damping,
+                                    self.modal_stiffness, self.modal_stiffness2,
+                                    self.modal_stiffness3)
+        return modal_acceleration(load, restoring, self.inverse_mass)
+
+    def explicit_force(self, U, internal, load):
+        """What the exponential integrator takes explicitly (N): the load and
+        the nonlinear and hereditary forces, R - K2 U^2 - K3 U^3 - X1 - X2."""
+        return load + nonlinear_force(U, self.hereditary_force(internal),
+                                      self.modal_stiffness2, self.modal_stiffness3)
 
     def static_deflection(self, load):
         """Modal amplitudes U (m) at rest under modal loads R (N), instantaneous
@@ -168,7 +324,18 @@ class Pavement:
         """dX/dt of eq. (14) for internal variables X (2, NM, NN) and strain G."""
         return -self._relax_rate * internal - self._relax_gain * strain
 
+    def _relaxation_coefficients(self, dt):
+        """(E, W0, W1), shape (2, 1, 1) each: X_{n+1} = E X_n + W0 g_n + W1 g_{n+1},
+        g = -(A alpha, B beta) G, the exact step of eq. (14) with G linear
+        over the step (exponential integrator; cached per dt)."""
+        if self._relax_cache[0] != dt:
+            E, W0, W1 = relaxation_coefficients(self._relax_rate, dt)
+            self._relax_cache = (dt, E, -W0 * self._relax_gain, -W1 * self._relax_gain)
+        return self._relax_cache[1:]
+
     def _rk4_coefficients(self, dt):
+        """(keep, gain), shape (2, 1, 1) each: X_{n+1} = keep X_n + gain G(U_n), the
+        RK4 step of eq. (14) with U held at U_n in closed form (cached per dt)."""
         if self._rk4_cache[0] != dt:
             P, Q = rk4_affine_coefficients(self._relax_rate, dt)
             self._rk4_cache = (dt, P, -Q * self._relax_gain)
@@ -180,33 +347,66 @@ class Pavement:
 
         ``static``: start at rest in static equilibrium under those forces
         (zero when the forces are zero); else from U = 0. X1 = X2 = 0: no
-        strain history before t = 0. The acceleration comes from eq. (15).
+        strain history before t = 0. The acceleration comes from eq. (15)
+        (exponential integrator: the explicit force at the start).
         """
         load = self.modal_load(force, x, y)
         shape = load.shape
         U = self.static_deflection(load) if static else np.zeros(shape)
         V = np.zeros(shape)
-        self.internal = np.zeros((2,) + shape)
-        self.state = ZhaiState(U, V, self.acceleration(U, V, self.internal, load))
+        internal = np.zeros((2,) + shape)
+        third = (self.explicit_force(U, internal, load) if self.exponential
+                 else self.acceleration(U, V, internal, load))
+        self._internal = internal
+        self._state = self._new_state(U, V, third)
+        if self.fast is not None:
+            self.fast.reset()
 
     def predict(self, dt):
-        """Advance X1, X2 by RK4 with U held at U_n, then U, U' by Zhai (s)."""
+        """Advance X1, X2 by RK4 with U held at U_n, then U, U' by Zhai (s);
+        exponential integrator: U, U' exactly, then X1, X2 exactly with the
+        strain linear over the step."""
+        if self.fast is not None:
+            self.fast.predict(dt)
+            return
+        if self.exponential:
+            # U exactly with the explicit force through f_n, f_{n-1}; then X
+            # exactly with the strain linear between U_n and U_{n+1}
+            strain = self.hereditary_strain(self._state.z) if self.params.viscoelastic else None
+            self._state.predict(dt)
+            if strain is not None:
+                keep, gain0, gain1 = self._relaxation_coefficients(dt)
+                self._internal = self._internal * keep + (
+                    gain0 * strain + gain1 * self.hereditary_strain(self._state.z))
+            return
         if self.params.viscoelastic:
             # RK4 of eq. (16) with U frozen at U_n is affine in X: closed form
             keep, gain = self._rk4_coefficients(dt)
-            strain = self.hereditary_strain(self.state.z)
-            self.internal *= keep
-            self.internal += gain * strain
-        self.state.predict(dt)
+            strain = self.hereditary_strain(self._state.z)
+            self._internal *= keep
+            self._internal += gain * strain
+        self._state.predict(dt)
 
     def accept(self, force, x, y):
         """Finish a step with the tire forces (N) at (x, y) (m) at its end."""
+        if self.fast is not None:
+            self.fast.accept(force, x, y)
+            return
         load = self.modal_load(force, x, y)
-        self.state.accept(self.acceleration(self.state.z, self.state.v, self.internal, load))
+        U = self._state.z
+        if self.exponential:
+            self._state.accept(self.explicit_force(U, self._internal, load))
+        else:
+            self._state.accept(self.acceleration(U, self._state.v, self._internal, load))
 
     def get_state(self):
-        return dict(zhai=self.state.get_state(), internal=self.internal.copy())
+        state = self.state
+        key = "exponential" if self.exponential else "zhai"
+        return {key: state.get_state(), "internal": self.internal.copy()}
 
     def set_state(self, state):
-        self.state.set_state(state["zhai"])
-        self.internal = np.array(state["internal"], dtype=float)
+        key = "exponential" if self.exponential else "zhai"
+        self._state.set_state(state[key])
+        self._internal = np.array(state["internal"], dtype=float)
+        if self.fast is not None:
+            self.fast.reset()

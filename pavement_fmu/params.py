@@ -11,6 +11,12 @@ POS = dict(low=0.0, low_open=True)
 NONNEG = dict(low=0.0)
 POISSON = dict(low=-1.0, high=0.5, low_open=True, high_open=True)
 
+#: values of ``integrator``
+ZHAI, EXPONENTIAL = 0, 1
+#: with ``threads = 0`` the fused kernel runs on several threads from this
+#: many modes on (below it a parallel region costs more than it saves)
+PARALLEL_MIN_MODES = 20000
+
 
 @dataclass(frozen=True)
 class PavementParams:
@@ -41,6 +47,20 @@ class PavementParams:
     paper_phase: bool = spec(False, "", "rear tires see the roughness l1+l2 ahead of the "
                              "front ones, as the paper's formula (false: the road profile "
                              "at each tire's own position)", kind=bool)
+    integrator: int = spec(ZHAI, "", "time integrator of the modal oscillators: 0 Zhai's "
+                           "explicit method (the paper's, step limited by the highest mode), "
+                           "1 exponential (each linear modal oscillator integrated exactly over "
+                           "the step, nonlinear, hereditary and load forces explicit; no step "
+                           "limit from the plate modes); the vehicle always uses Zhai",
+                           low=0, high=1, kind=int)
+    fast_kernel: bool = spec(True, "", "advance the modes with the fused numba kernel, one pass "
+                             "over the modes per step (false: the plain numpy path, the readable "
+                             "reference; the fused kernel falls back to it with a warning when "
+                             "numba does not import)", kind=bool)
+    threads: int = spec(0, "", "threads of the fused kernel: 0 automatic (numba's threads from "
+                        f"{PARALLEL_MIN_MODES} modes on, else 1; 1 in a process-pool worker), "
+                        "1 serial, n > 1 at most n; the results do not depend on it",
+                        low=0, kind=int)
 
     def __post_init__(self):
         validate(self)

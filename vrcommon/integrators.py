@@ -13,6 +13,8 @@ The contract of :class:`ZhaiState` is predict-then-accept::
     a = acceleration(state.z, state.v)   # the equations of motion at t_{n+1}
     state.accept(a)            # a_{n+1} = a; the history shifts by one
 """
+import math
+
 import numpy as np
 
 from .errors import ParameterError
@@ -147,3 +149,228 @@ def check_stable_step(model, dt, what="dt"):
         raise ParameterError(f"parameter {what}={dt!r} s is above the stability limit of "
                              f"Zhai's method for the fastest mode of the "
                              f"{type(model).__name__.lower()}: largest stable step {limit:.6g} s")
+
+
+# -- exponential integration of linear oscillators ------------------------------------------
+def relaxation_coefficients(rate, dt):
+    """Exact step of x' = -rate x + g(t) with g linear over the step.
+
+    x_{n+1} = E x_n + W0 g_n + W1 g_{n+1} with E = exp(-z), z = rate dt,
+    W0 = dt (phi1(-z) - phi2(-z)), W1 = dt phi2(-z) (trapezoidal weights
+    dt/2, dt/2 as z -> 0). rate (1/s, array), dt (s); returns (E, W0, W1).
+    The exponential integrator advances the hereditary variables with it,
+    g from the strain at both ends of the step: unlike U held at U_n (eq. 20),
+    a strain oscillating at the step's Nyquist frequency then averages out
+    instead of feeding the modes back with a one-step lag (which makes the
+    modes with omega dt near pi unstable; docs/PERFORMANCE.md).
+    """
+    z = -np.asarray(rate, dtype=float) * dt
+    phi = _phi(z.astype(complex))
+    phi1, phi2 = phi[1].real, phi[2].real
+    return phi[0].real, dt * (phi1 - phi2), dt * phi2
+
+
+def oscillator_propagator(mass, damping, stiffness, dt):
+    """Exact one-step map of linear oscillators m z'' + c z' + k z = f(t).
+
+    Over [t_n, t_n + dt] the force is taken linear, f(t_n + s dt) = f_n + s df
+    (0 <= s <= 1); with df = f_n - f_{n-1} that is the linear extrapolation of
+    the last two values (the exponential time differencing scheme ETD2), with
+    df = 0 the force held (ETD1). Then, exactly,
+
+        z_{n+1} = P[0] z_n + P[1] v_n + P[2] f_n + P[3] df
+        v_{n+1} = P[4] z_n + P[5] v_n + P[6] f_n + P[7] df
+
+    mass (kg), damping (N s/m), stiffness (N/m, > 0): arrays or scalars that
+    broadcast; dt (s). Returns P, shape (8,) + the broadcast shape.
+
+    With y = (z, v) and A = [[0, 1], [-k/m, -c/m]], the step is
+    y_{n+1} = e^{A dt} y_n + dt phi1(A dt) e2 f_n/m + dt phi2(A dt) e2 df/m,
+    phi1(x) = (e^x - 1)/x, phi2(x) = (e^x - 1 - x)/x^2. Damping ratios below
+    1/2 (every plate mode: 0.0085 at most) take the closed form through the
+    eigenvalue z = (-zeta + i sqrt(1 - zeta^2)) omega dt of A dt, phi_k(z) by
+    its series for |z| < 1 -- fast and accurate for any omega dt; the rest
+    (heavily damped) the matrix exponential of the system augmented with the
+    force and its slope (scipy.linalg.expm, batched). P[4], P[5], P[6] follow
+    from P[0], P[1] (:func:`propagator_velocity_row`). tests/test_kernels.py
+    checks both branches against the closed-form forced responses.
+    """
+    m, c, k = np.broadcast_arrays(*(np.asarray(q, dtype=float) for q in (mass, damping, stiffness)))
+    shape = m.shape
+    m, c, k = (q.ravel() for q in (m, c, k))
+    if np.any(k <= 0) or np.any(m <= 0) or np.any(c < 0):
+        raise ParameterError("oscillator_propagator needs mass > 0, stiffness > 0, damping >= 0")
+    P = np.empty((8, m.size))
+    light = c * c < k * m                     # zeta < 1/2: 4 zeta^2 k m = c^2
+    for rows, fill in ((light, _light_propagator), (~light, _expm_propagator)):
+        if rows.any():
+            P[:, rows] = fill(m[rows], c[rows], k[rows], dt)
+    inverse_mass = 1.0 / m
+    P[4], P[5], P[6] = propagator_velocity_row(P[0], P[1], k, inverse_mass, c * inverse_mass)
+    return P.reshape((8,) + shape)
+
+
+def _phi(z):
+    """phi0, phi1, phi2 of complex z: the series below |z| = 1, else the
+    definitions (cancellation bounded by e there)."""
+    small = np.abs(z) < 1.0
+    phi = [np.empty_like(z) for _ in range(3)]
+    if small.any():
+        zs = z[small]
+        for k in range(3):
+            # sum_j z^j / (j + k)!, 22 terms: |z|^22 / 22! < 1e-21
+            acc = np.full_like(zs, 1.0 / math.factorial(21 + k))
+            for j in range(20, -1, -1):
+                acc = acc * zs + 1.0 / math.factorial(j + k)
+            phi[k][small] = acc
+    large = ~small
+    if large.any():
+        zl = z[large]
+        e = np.exp(zl)
+        phi[0][large] = e
+        phi[1][large] = (e - 1.0) / zl
+        phi[2][large] = (phi[1][large] - 1.0) / zl
+    return phi
+
+
+def _light_propagator(m, c, k, dt):
+    """Rows 0, 1, 2, 3, 7 of the propagator for zeta < 1/2, closed form.
+
+    A dt has eigenvalues -a +- i b (a = c dt / 2m, b = omega_d dt); for a
+    function F, F(A dt) = alpha A dt + beta I with alpha = Im F(z)/b and
+    beta = Re F(z) + a Im F(z)/b, z = -a + i b.
+    """
+    a = c * dt / (2.0 * m)
+    b = np.sqrt(k / m - (c / (2.0 * m)) ** 2) * dt
+    phi = _phi(-a + 1j * b)
+    alpha = [f.imag / b for f in phi]
+    beta = [f.real + a * al for f, al in zip(phi, alpha)]
+    P = np.zeros((8, m.size))
+    P[0] = beta[0]
+    P[1] = alpha[0] * dt
+    P[2] = alpha[1] * dt * dt / m
+    P[3] = alpha[2] * dt * dt / m
+    P[7] = (beta[2] - 2.0 * a * alpha[2]) * dt / m
+    return P
+
+
+def _expm_propagator(m, c, k, dt):
+    """Rows 0, 1, 2, 3, 7 of the propagator by the matrix exponential of the
+    augmented system, any damping: state (r z, dt v, g, g') in time s = t/dt,
+    r = omega dt, g = f dt^2/m."""
+    from scipy.linalg import expm
+
+    r = np.sqrt(k / m) * dt
+    aug = np.zeros((m.size, 4, 4))
+    aug[:, 0, 1] = r
+    aug[:, 1, 0] = -r
+    aug[:, 1, 1] = -c * dt / m
+    aug[:, 1, 2] = 1.0
+    aug[:, 2, 3] = 1.0
+    E = expm(aug)
+    g = dt * dt / m
+    P = np.zeros((8, m.size))
+    P[0], P[1] = E[:, 0, 0], E[:, 0, 1] * dt / r
+    P[2], P[3] = E[:, 0, 2] * g / r, E[:, 0, 3] * g / r
+    P[7] = E[:, 1, 3] * g / dt
+    return P
+
+
+def propagator_velocity_row(p0, p1, stiffness, inverse_mass, damping_rate):
+    """(P[4], P[5], P[6]) of :func:`oscillator_propagator` from P[0], P[1].
+
+    Exact identities: the step matrix commutes with the system matrix
+    [[0, 1], [-k/m, -c/m]], so P4 = -(k/m) P1 and P5 = P0 - (c/m) P1; and
+    v stays 0 at the static solution z = f/k, so P6 = P1/m. inverse_mass = 1/m,
+    damping_rate = c/m. Plain arithmetic: the fused kernels use it to keep
+    five of the eight coefficients in memory, not eight.
+    """
+    return -(stiffness * inverse_mass) * p1, p0 - damping_rate * p1, p1 * inverse_mass
+
+
+def oscillator_acceleration(z, v, f, mass, damping, stiffness):
+    """(f - c v - k z) / m: the acceleration of m z'' + c z' + k z = f."""
+    return (f - damping * v - stiffness * z) / mass
+
+
+def exponential_update(z, v, f, df, p0, p1, p2, p3, p4, p5, p6, p7):
+    """z_{n+1}, v_{n+1} from the propagator P of :func:`oscillator_propagator`.
+
+    Plain arithmetic on arrays or scalars: the numpy path applies it to whole
+    arrays, the fused kernels of pavement_fmu.kernels to one mode at a time.
+    """
+    return (((p0 * z + p1 * v) + p2 * f) + p3 * df,
+            ((p4 * z + p5 * v) + p6 * f) + p7 * df)
+
+
+class ExponentialState:
+    """Exponential (ETD2) integration of linear oscillators with an explicit force.
+
+    m z'' + c z' + k z = f: the linear part is integrated exactly over each
+    step (:func:`oscillator_propagator`), the force f -- whatever the model
+    does not put in k and c: loads, nonlinear and hereditary forces -- is
+    taken linear over the step through f_{n-1} and f_n (held at f_n on the
+    first step, like Zhai's psi = phi = 0 start). Second order in dt, and no
+    stability limit from k and c: the step is limited only by how fast f
+    varies and by the explicit feedback of f on z.
+
+    The contract is predict-then-accept, as :class:`ZhaiState`::
+
+        state.predict(dt)            # z_{n+1}, v_{n+1} from z_n, v_n, f_n, f_{n-1}
+        state.accept(f)              # f_{n+1}, from the model at the new state
+
+    Parameters
+    ----------
+    z, v, f : array_like, same shape; mass, damping : float; stiffness : array_like
+    """
+
+    def __init__(self, z, v, f, mass, damping, stiffness):
+        self.z = np.array(z, dtype=float)
+        self.v = np.array(v, dtype=float)
+        self.f = np.array(f, dtype=float)
+        self.f_prev = self.f.copy()
+        self.mass = mass
+        self.damping = damping
+        self.stiffness = stiffness
+        self.steps = 0
+        self._cache = (None, None)
+
+    def propagator(self, dt):
+        """:func:`oscillator_propagator` for this state's oscillators, cached per dt."""
+        if self._cache[0] != dt:
+            self._cache = (dt, oscillator_propagator(self.mass, self.damping, self.stiffness, dt))
+        return self._cache[1]
+
+    def predict(self, dt):
+        """Advance z and v by ``dt`` (s); f is left for accept()."""
+        P = self.propagator(dt)
+        df = self.f - self.f_prev if self.steps > 0 else np.zeros_like(self.f)
+        self.z, self.v = exponential_update(self.z, self.v, self.f, df, *P)
+
+    def accept(self, f):
+        """Store the force at the new time and shift the history."""
+        self.f_prev, self.f = self.f, np.array(f, dtype=float)
+        self.steps += 1
+
+    #: a faster evaluation of :attr:`a` a user of the state may install
+    #: (pavement_fmu.kernels.FusedModes does), or None
+    acceleration_hook = None
+
+    @property
+    def a(self):
+        """Acceleration (f - c v - k z)/m at the current time."""
+        if self.acceleration_hook is not None:
+            return self.acceleration_hook()
+        return oscillator_acceleration(self.z, self.v, self.f, self.mass, self.damping,
+                                       self.stiffness)
+
+    def get_state(self):
+        return dict(z=self.z.copy(), v=self.v.copy(), f=self.f.copy(),
+                    f_prev=self.f_prev.copy(), steps=self.steps)
+
+    def set_state(self, state):
+        self.z = np.array(state["z"], dtype=float)
+        self.v = np.array(state["v"], dtype=float)
+        self.f = np.array(state["f"], dtype=float)
+        self.f_prev = np.array(state["f_prev"], dtype=float)
+        self.steps = int(state["steps"])

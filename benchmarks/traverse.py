@@ -1,0 +1,145 @@
+"""The full traverse: the truck crossing the 600 m plate, reference solver and
+co-simulation (master.cosim.run_cosim, Jacobi, H = dt) in one run.
+
+The paper's parameters with the converged mode count (default 1823 x 73,
+c = 5: what ``vrcosim modes --target 0.03`` finds for the baseline, MZr
+within 3 % of the extrapolated converged value; --find-modes runs the helper
+first). The vehicle starts with its rear tires ``margin`` from the near edge
+(x0 = margin + l2) and runs until its front tires are ``margin`` from the far
+edge: duration = (L - 2 margin - l1 - l2) / v, after the configured pre-roll
+on the rigid road. Exponential integrator (integrator = 1) at dt = 2 ms by
+default: the step the vehicle's accuracy allows (docs/PERFORMANCE.md); any
+NAME=VALUE override with --set.
+
+Each solver runs in its own subprocess, which reports its wall time (the
+solver's own summary: construction, start, pre-roll, run; FMUs built before),
+its peak resident memory (resource.getrusage, ru_maxrss; the interpreter and
+libraries after import are given as "base") and MA1, MZr. Figures, not a
+timed test; on a shared machine they are noisy (load average printed).
+
+    python benchmarks/traverse.py [--modes 1823x73 | --find-modes] [--dt 2e-3]
+                                  [--margin 1.0] [--set NAME=VALUE ...] [--skip-cosim]
+"""
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+#: c = 5 on the baseline's cut-off ladder (master.modes)
+DEFAULT_MODES = "1823x73"
+
+
+def traverse_overrides(base, margin):
+    """x0 and duration (flat overrides) for the crossing with ``margin`` (m)
+    between the outermost tires and the plate's edges."""
+    v, p = base.vehicle, base.pavement
+    x0 = margin + v.l2
+    duration = (p.L - 2.0 * margin - v.l1 - v.l2) / v.v
+    return {"x0": x0, "duration": duration}
+
+
+def child(solver, overrides, extrapolation=None):
+    """Run one solver here; print a JSON line with the figures."""
+    import resource
+    from master.config import load_config
+    base_rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    config = load_config(overrides=overrides)
+    if solver == "reference":
+        from master.reference import run_reference
+        _, summary = run_reference(config)
+    else:
+        from master.cosim import run_cosim
+        _, summary = run_cosim(config, "jacobi", extrapolation=extrapolation)
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    print(json.dumps(dict(solver=solver, wall_s=summary["wall_s"], steps=summary["steps"],
+                          MA1=summary["MA1"], MZr=summary["MZr"], peak_mb=peak,
+                          base_mb=base_rss)))
+
+
+def run_child(solver, overrides, extrapolation=None):
+    cmd = [sys.executable, str(Path(__file__).resolve()), "--child", solver,
+           "--overrides-json", json.dumps(overrides)]
+    if extrapolation is not None:
+        cmd += ["--extrapolation", str(extrapolation)]
+    proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise RuntimeError(f"{solver} failed:\n{proc.stderr}")
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--modes", default=DEFAULT_MODES, metavar="NMxNN")
+    ap.add_argument("--find-modes", action="store_true", help="run master.modes.modes first")
+    ap.add_argument("--target", type=float, default=0.03)
+    ap.add_argument("--dt", type=float, default=2e-3)
+    ap.add_argument("--integrator", type=int, default=1)
+    ap.add_argument("--margin", type=float, default=1.0)
+    ap.add_argument("--set", action="append", default=[])
+    ap.add_argument("--skip-cosim", action="store_true")
+    ap.add_argument("--extrapolation", type=int, choices=[0, 1, 2],
+                    help="co-simulation input extrapolation (default: run_cosim's, 0)")
+    ap.add_argument("--child")
+    ap.add_argument("--overrides-json")
+    args = ap.parse_args(argv)
+    if args.child:
+        child(args.child, json.loads(args.overrides_json), args.extrapolation)
+        return
+
+    from master.build import ensure_fmus
+    from master.config import load_config
+    from pavement_fmu import kernels
+
+    base = load_config(overrides=args.set)
+    nm, nn = (int(s) for s in args.modes.lower().split("x"))
+    if args.find_modes:
+        from master.modes import modes
+        found = modes(args.target, base)
+        nm, nn = found["NM"], found["NN"]
+        print(f"modes(target={args.target}): NM x NN = {nm} x {nn} (c = {found['cutoff']}, "
+              f"MZr {found['MZr']:.5f} mm, converged ~ {found['converged']:.5f} mm)")
+    overrides = dict(NM=nm, NN=nn, dt=args.dt, integrator=args.integrator,
+                     **traverse_overrides(base, args.margin))
+    overrides = args.set + [f"{k}={v!r}" for k, v in overrides.items()]
+    cfg = load_config(overrides=overrides)
+    steps = int(round(cfg.simulation.duration / cfg.simulation.dt))
+    cpu = platform.processor()
+    try:
+        with open("/proc/cpuinfo") as fh:
+            cpu = next(line.split(":", 1)[1].strip() for line in fh if line.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    threads = kernels.resolve_threads(cfg.pavement.threads, nm * nn)
+    print(f"machine: {cpu}, {os.cpu_count()} cores; load average {os.getloadavg()[0]:.2f}")
+    print(f"traverse: x0 = {cfg.vehicle.x0:.2f} m, {cfg.simulation.duration:.3f} s at "
+          f"{cfg.vehicle.v:g} m/s after {cfg.simulation.preroll:g} s pre-roll; "
+          f"{nm} x {nn} = {nm * nn} modes, integrator {cfg.pavement.integrator}, "
+          f"dt = {cfg.simulation.dt:g} s ({steps} steps), fast_kernel "
+          f"{cfg.pavement.fast_kernel}, {threads} kernel thread(s)")
+    ensure_fmus()
+    results = [run_child("reference", overrides)]
+    if not args.skip_cosim:
+        results.append(run_child("cosim", overrides, args.extrapolation))
+    print("\n| solver | wall (s) | ms/step | peak RSS (MB) | base RSS (MB) | MA1 (m/s^2) "
+          "| MZr (mm) |")
+    print("|---|---|---|---|---|---|---|")
+    for r in results:
+        label = ("reference" if r["solver"] == "reference" else
+                 f"co-simulation (Jacobi, H = dt, extrapolation {args.extrapolation or 0})")
+        print(f"| {label} | {r['wall_s']:.1f} | {1e3 * r['wall_s'] / r['steps']:.3f} "
+              f"| {r['peak_mb']:.0f} | {r['base_mb']:.0f} | {r['MA1']:.6f} | {r['MZr']:.6f} |")
+    if len(results) == 2:
+        ref, cos = results
+        print(f"\nwall ratio co-simulation / reference: {cos['wall_s'] / ref['wall_s']:.2f}; "
+              f"relative difference MA1 {abs(cos['MA1'] / ref['MA1'] - 1):.1e}, "
+              f"MZr {abs(cos['MZr'] / ref['MZr'] - 1):.1e}")
+    print(f"load average after: {os.getloadavg()[0]:.2f}")
+
+
+if __name__ == "__main__":
+    sys.path.insert(0, str(ROOT))
+    main()
