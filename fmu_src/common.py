@@ -33,6 +33,7 @@ loggingOn = true. A successful start logs, at fmi2OK, the sub-step and the
 largest stable step.
 """
 import ctypes
+import functools
 import dataclasses
 import math
 import pickle
@@ -72,7 +73,7 @@ BASE_UNITS = {
 class StepParams:
     #: default: master/data/paper.toml's simulation.dt (tests/test_fmu_build.py
     #: keeps the two equal; the FMUs do not carry master)
-    step: float = spec(2.0e-4, "s", "internal integration step; a communication step H is "
+    step: float = spec(1.25e-4, "s", "internal integration step; a communication step H is "
                        "taken in ceil(H/step) equal sub-steps", low=0.0, low_open=True)
 
     def __post_init__(self):
@@ -82,8 +83,9 @@ class StepParams:
 TIRE_NAMES = ("front-left", "rear-left", "front-right", "rear-right")
 
 
+@functools.lru_cache(maxsize=None)
 def tire_names(name):
-    """name1..name4, one per tire."""
+    """name1..name4, one per tire (cached: asked for at every step)."""
     return tuple(f"{name}{i}" for i in range(1, TIRES + 1))
 
 
@@ -206,9 +208,14 @@ class ModelSlave(Fmi2Slave):
             name = names[int(np.flatnonzero(~np.isfinite(values))[0])]
             raise SimulationError(_when(when, f"output {name} = {getattr(self, name)!r} is not "
                                               "finite (the model diverged)"))
-        if not np.isfinite(self.model.state.a).all():
+        if not self.state_is_finite():
             raise SimulationError(_when(when, "the model state is not finite (the model "
                                               "diverged)"))
+
+    def state_is_finite(self):
+        """Whether the model's state is finite beyond what the outputs show;
+        a slave whose outputs already cover its whole state overrides it."""
+        return bool(np.isfinite(self.model.state.a).all())
 
     @property
     def time(self):

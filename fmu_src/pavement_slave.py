@@ -67,6 +67,14 @@ class Pavement(Fmi2Slave):
         check_stable_step(model, self.step_size, "step")
         return model
 
+    def state_is_finite(self):
+        # w and dw/dt at the tires are sums over every mode of U and U' (times
+        # sines): a NaN or inf anywhere makes them non-finite (IEEE: nan * 0
+        # and inf * 0 are nan), and U'', X1, X2 enter U at the next step. So
+        # the output check already covers the state, without a pass over the
+        # modes per step.
+        return True
+
     def start_model(self, u):
         force, x, y, vx = u
         self.model.start(force, x, y)

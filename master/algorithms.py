@@ -80,7 +80,7 @@ class Algorithm:
     startup_tolerance = 1e-12
     startup_max_iterations = 50
 
-    def __init__(self, slaves, connections, step, extrapolation=0, floor=1e-12):
+    def __init__(self, slaves, connections, step, extrapolation=0, floor=1e-12, observed=None):
         if not step > 0:
             raise ParameterError(f"parameter step={step!r} is out of range: must be > 0 s")
         self.slaves = dict(slaves)
@@ -96,6 +96,11 @@ class Algorithm:
             if c.output not in self.outputs_of[c.source]:
                 self.outputs_of[c.source].append(c.output)
             self.inputs_of[c.target].append(c)
+        # what is read after each step: the exchanged outputs, then what an
+        # observer asked for (one get call per slave and step)
+        self.read_of = {name: list(outs) for name, outs in self.outputs_of.items()}
+        for name, outs in (observed or {}).items():
+            self.read_of[name] += [o for o in outs if o not in self.read_of[name]]
         self.extrapolators = {name: Extrapolator(extrapolation) for name in self.slaves}
         self.latest = {}
         self.floor = floor
@@ -105,12 +110,13 @@ class Algorithm:
         return n * self.step
 
     def _read(self, name):
-        values = np.asarray(self.slaves[name].get_outputs(self.outputs_of[name]), dtype=float)
+        names = self.read_of[name]
+        values = np.asarray(self.slaves[name].get_outputs(names), dtype=float)
         if not np.all(np.isfinite(values)):
-            bad = self.outputs_of[name][int(np.flatnonzero(~np.isfinite(values))[0])]
+            bad = names[int(np.flatnonzero(~np.isfinite(values))[0])]
             raise SimulationError(f"{name}: output {bad} is not finite", None)
-        self.latest[name] = dict(zip(self.outputs_of[name], values))
-        return values
+        self.latest[name] = dict(zip(names, values))
+        return values[:len(self.outputs_of[name])]
 
     def initialize(self):
         for name in self.slaves:
@@ -119,9 +125,9 @@ class Algorithm:
 
     def _update_scale(self):
         for name, values in self.latest.items():
-            for output, value in values.items():
+            for output in self.outputs_of[name]:
                 key = (name, output)
-                self.scale[key] = max(self.scale.get(key, self.floor), abs(value))
+                self.scale[key] = max(self.scale.get(key, self.floor), abs(values[output]))
 
     def _inputs_for(self, target, source_values):
         """{input: value} for ``target`` from {source: {output: value}}."""
@@ -134,8 +140,10 @@ class Algorithm:
             out[name] = dict(zip(self.outputs_of[name], values))
         return out
 
-    def _finish(self):
-        self._update_scale()
+    def _finish(self, coupled=False):
+        if coupled:
+            # the scales only serve the convergence test of coupled steps
+            self._update_scale()
         for name in self.slaves:
             self.extrapolators[name].push([self.latest[name][o] for o in self.outputs_of[name]])
 
@@ -166,13 +174,14 @@ class Algorithm:
                     self._read(name)
                 worst, where = 0.0, None
                 for name, values in self.latest.items():
-                    for output, value in values.items():
+                    for output in self.outputs_of[name]:
+                        value = values[output]
                         scale = max(self.scale.get((name, output), self.floor), abs(value))
                         err = abs(value - guess[name][output]) / scale
                         if err > worst:
                             worst, where = err, f"{name}.{output}"
                 if worst <= tolerance:
-                    self._finish()
+                    self._finish(coupled=True)
                     return StepReport(True, iteration, worst)
                 guess = {name: dict(values) for name, values in self.latest.items()}
                 if iteration < max_iterations:
@@ -210,8 +219,8 @@ class GaussSeidelAlgorithm(Algorithm):
 
     name = "gauss-seidel"
 
-    def __init__(self, slaves, connections, step, extrapolation=0, order=None):
-        super().__init__(slaves, connections, step, extrapolation)
+    def __init__(self, slaves, connections, step, extrapolation=0, order=None, observed=None):
+        super().__init__(slaves, connections, step, extrapolation, observed=observed)
         self.order = list(order) if order is not None else list(self.slaves)
         if sorted(self.order) != sorted(self.slaves):
             raise ParameterError(f"Gauss-Seidel order {self.order} must name each slave once "
@@ -237,8 +246,8 @@ class IterativeAlgorithm(Algorithm):
     name = "iterative"
 
     def __init__(self, slaves, connections, step, extrapolation=1, tolerance=1e-10,
-                 max_iterations=20):
-        super().__init__(slaves, connections, step, extrapolation)
+                 max_iterations=20, observed=None):
+        super().__init__(slaves, connections, step, extrapolation, observed=observed)
         if not tolerance > 0:
             raise ParameterError(f"parameter tolerance={tolerance!r}: must be > 0")
         if int(max_iterations) < 1:

@@ -180,17 +180,18 @@ def run_cosim(config, algorithm="jacobi", step=None, extrapolation=None, fmu_dir
     slaves = open_slaves(config, fmu_dir, values)
     max_iterations = 1
     try:
-        alg = make_algorithm(algorithm, slaves, CONNECTIONS, step, extrapolation, **options)
+        alg = make_algorithm(algorithm, slaves, CONNECTIONS, step, extrapolation,
+                             observed=observer.outputs, **options)
         initialize(slaves, start, inputs)
         alg.initialize()
         if start == "fmpy-ssp":
             for extrapolator in alg.extrapolators.values():
                 extrapolator.set_state([np.zeros_like(extrapolator.history[0])])
-        observer.observe(0.0, slaves)
+        observer.observe(0.0, alg.latest)
         for n in range(steps):
             report = alg.do_step(n)
             max_iterations = max(max_iterations, report.iterations)
-            observer.observe(alg.time(n + 1), slaves)
+            observer.observe(alg.time(n + 1), alg.latest)
     except SimulationError as exc:
         exc.rows = observer.rows()
         raise

@@ -40,8 +40,8 @@ class PavementParams:
     beta7: float = spec(0.01, "1/m2", "foundation cubic coefficient, eq. (6)", **NONNEG)
     A_r: float = spec(3.4e-3, "m", "road roughness amplitude (not in the paper)", **NONNEG)
     L0: float = spec(2.3, "m", "road roughness wavelength", **POS)
-    NM: int = spec(1458, "", "number of sine modes along x", low=1, kind=int)
-    NN: int = spec(58, "", "number of sine modes along y", low=1, kind=int)
+    NM: int = spec(1823, "", "number of sine modes along x", low=1, kind=int)
+    NN: int = spec(73, "", "number of sine modes along y", low=1, kind=int)
     viscoelastic: bool = spec(True, "", "asphalt is Burgers-viscoelastic (false: elastic "
                               "with modulus E1)", kind=bool)
     paper_phase: bool = spec(False, "", "rear tires see the roughness l1+l2 ahead of the "

@@ -42,7 +42,7 @@ ROOT = Path(__file__).resolve().parent.parent
 SMALL_MODES = dict(NM=40, NN=8)
 FMI_DISCARD, FMI_FATAL = 2, 4
 #: a small coupled run for the command line (about 1 s)
-CLI_SMALL = ["--set", "NM=40", "--set", "NN=8", "--set", "preroll=0.5", "--duration", "0.2",
+CLI_SMALL = ["--set", "dt=2e-4", "--set", "NM=40", "--set", "NN=8", "--set", "preroll=0.5", "--duration", "0.2",
              "--set", "run_in=0.1"]
 
 
@@ -312,7 +312,8 @@ def test_diverging_state_fails_the_step_never_a_silent_nan(instance, name, varia
 
 
 # -- the master -------------------------------------------------------------------------------
-SHORT = ["NM=40", "NN=8", "preroll=0.5", "duration=0.2", "run_in=0"]
+# dt pinned: the expected failure times below are worked out for it
+SHORT = ["NM=40", "NN=8", "preroll=0.5", "duration=0.2", "run_in=0", "dt=2e-4"]
 
 
 @pytest.mark.fmu

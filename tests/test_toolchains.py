@@ -24,7 +24,8 @@ from vrcommon.errors import SimulationError
 
 pytestmark = pytest.mark.fmu
 
-SHORT = ["NM=40", "NN=8", "preroll=0.5", "duration=0.2", "run_in=0"]
+# dt pinned: the expected times and row counts below are worked out for it
+SHORT = ["NM=40", "NN=8", "preroll=0.5", "duration=0.2", "run_in=0", "dt=2e-4"]
 #: agreement required with our Jacobi master (relative to each column's
 #: largest value; the roll on the pitch scale, see toolchains.SHARED_SCALE)
 RTOL = 1e-9
@@ -104,7 +105,8 @@ def test_fmpy_ssp_simulation_is_our_jacobi_started_as_fmpy_starts(ssp, config, f
     gets 0 inputs; our master started the same way (start="fmpy-ssp") gives
     the same rows. From the consistent start the first steps differ."""
     rows = toolchains.simulate_ssp_fmpy(ssp)
-    assert len(rows) == 1000 and rows["time"][0] == config.simulation.dt
+    steps = round(config.simulation.duration / config.simulation.dt)
+    assert len(rows) == steps and rows["time"][0] == config.simulation.dt
     assert rows["time"][-1] == pytest.approx(0.2)
     same_start, _ = run_cosim(config, "jacobi", None, 0, fmu_dir=fmu_dir, start="fmpy-ssp")
     assert_agrees(rows, same_start)
@@ -118,7 +120,8 @@ def test_libcosim_runs_the_ssp_as_our_jacobi(ssp, jacobi):
 
 def test_libcosim_with_explicit_connections_is_our_jacobi(config, fmu_dir, jacobi):
     rows = toolchains.run_libcosim(config=config, fmu_dir=fmu_dir)
-    assert len(rows) == 1000 and rows["time"][-1] == pytest.approx(0.2)
+    assert len(rows) == round(config.simulation.duration / config.simulation.dt)
+    assert rows["time"][-1] == pytest.approx(0.2)
     assert_agrees(rows, jacobi)
 
 
