@@ -47,6 +47,13 @@ class Pavement(Fmi2Slave):
     """The pavement FMU; see the module docstring."""
 
     parameter_classes = (PavementParams,)
+    # Standalone default: the numpy path. A process that JIT-compiles the
+    # numba kernel inside this FMU and then exits (fmpy's command line) was
+    # seen to abort at exit with glibc's "corrupted double-linked list", after
+    # its results were written, in about 1 run in 5 with a cold numba cache
+    # (never with the numpy path, in 30 runs). vrcosim's master sets
+    # fast_kernel from its configuration (true) and has not shown it.
+    parameter_defaults = {"fast_kernel": False}
     inputs = (
         Signal("Ft", "N", "force of tire {i} ({tire}) on the pavement, down positive"),
         Signal("xt", "m", "contact point of tire {i} ({tire}) on the plate, along x", DEFAULT_X),
