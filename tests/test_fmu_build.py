@@ -127,6 +127,14 @@ def test_fmu_validates_without_problems(fmus, name):
     assert validate_fmu(str(fmus[name])) == []
 
 
+SLAVE_DEFAULTS = {"vehicle": {}, "pavement": {"fast_kernel": False}}
+
+
+def test_pavement_slave_states_its_own_defaults():
+    from fmu_src.pavement_slave import Pavement as PavementSlave
+    assert PavementSlave.parameter_defaults == SLAVE_DEFAULTS["pavement"]
+
+
 @pytest.mark.parametrize("name, params",
                          [("vehicle", VehicleParams), ("pavement", PavementParams)])
 def test_every_parameter_is_an_fmi_parameter_with_unit_and_description(fmus, name, params):
@@ -141,8 +149,11 @@ def test_every_parameter_is_an_fmi_parameter_with_unit_and_description(fmus, nam
         assert field.metadata["description"] in v.description
         if kind is float:
             assert v.unit == field.metadata["unit"] and v.unit in units
-        assert str(v.start).lower() == str(field.default).lower() or \
-            float(v.start) == pytest.approx(field.default, rel=1e-15)
+        # a slave may start a parameter elsewhere than the dataclass (stated
+        # in its parameter_defaults, e.g. the pavement's fast_kernel)
+        default = SLAVE_DEFAULTS[name].get(field.name, field.default)
+        assert str(v.start).lower() == str(default).lower() or \
+            float(v.start) == pytest.approx(default, rel=1e-15)
     assert variables["step"].start == str(STEP) and variables["step"].unit == "s"
 
 
@@ -365,7 +376,8 @@ def test_vehicle_step_is_the_models_substeps(instance):
 
 
 def test_pavement_step_is_the_models_substeps(instance):
-    params = PavementParams(**SMALL_MODES)
+    # the plain model on the FMU's own start values (numpy path alone)
+    params = PavementParams(**SMALL_MODES, **SLAVE_DEFAULTS["pavement"])
     model = PavementModel(params)
     x0 = np.array([283.29, 278.52, 283.29, 278.52])
     y = np.array([10.1, 10.2, 13.9, 13.8])
