@@ -36,6 +36,8 @@ def main(argv=None):
             cfg = cfg.replace(dt=1e-5)
             solver = ReferenceSolver(cfg)
         limit = solver.pavement.max_stable_step()
+        for _ in range(20):
+            solver.step()          # warm-up: the first steps compile the kernel
         t0 = time.perf_counter()
         for _ in range(args.steps):
             solver.step()
