@@ -16,7 +16,6 @@ left at once, and the first step's inputs are the outputs read after it;
 """
 import dataclasses
 import time as _time
-from pathlib import Path
 
 import numpy as np
 
@@ -173,6 +172,8 @@ def run_cosim(config, algorithm="jacobi", step=None, extrapolation=None, fmu_dir
                              f"{sim.duration!r} s holds no step of it")
     if start not in START_MODES:
         raise ParameterError(f"unknown start {start!r} (known: {', '.join(START_MODES)})")
+    from .build import ensure_fmus
+    ensure_fmus(fmu_dir)          # a build on demand is not part of the run's wall time
     wall0 = _time.perf_counter()
     observer = observer if observer is not None else RecordingObserver(steps + 1)
     values = fmu_parameters(config)

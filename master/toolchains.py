@@ -21,7 +21,6 @@ consistently under any master, including one that exchanges nothing in
 initialization mode.
 """
 import json
-import shutil
 import tempfile
 import uuid
 import zipfile

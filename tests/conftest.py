@@ -1,4 +1,3 @@
-import sys
 from pathlib import Path
 
 import pytest
@@ -26,3 +25,28 @@ def fmu_dir(tmp_path_factory):
 @pytest.fixture(scope="session")
 def fmus(fmu_dir):
     return {"vehicle": fmu_dir / "Vehicle.fmu", "pavement": fmu_dir / "Pavement.fmu"}
+
+
+@pytest.fixture(scope="session")
+def unzipped(fmus, tmp_path_factory):
+    from fmpy import extract
+    return {name: extract(str(path), str(tmp_path_factory.mktemp(name)))
+            for name, path in fmus.items()}
+
+
+@pytest.fixture
+def instance(fmus, unzipped):
+    """open_instance(name) -> tests.fmi_instance.Instance, closed afterwards."""
+    import gc
+    from fmi_instance import Instance
+    opened = []
+
+    def open_instance(name):
+        inst = Instance(fmus[name], unzipped[name], name)
+        opened.append(inst)
+        return inst
+
+    yield open_instance
+    for inst in opened:
+        inst.close()
+    gc.collect()

@@ -82,7 +82,7 @@ def test_user_toml_overrides_the_paper(tmp_path):
 def test_dataclass_defaults_are_the_shipped_paper_config():
     """An FMU used alone gets the dataclass defaults, the CLI the TOML: one set."""
     import dataclasses
-    from master.config import Config, SECTIONS, load_config
+    from master.config import SECTIONS, load_config
     cfg = load_config()
     for section, cls in SECTIONS.items():
         assert dataclasses.asdict(getattr(cfg, section)) == dataclasses.asdict(cls()), section

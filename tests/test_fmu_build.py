@@ -12,15 +12,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from fmpy import calloc, extract, free, read_model_description, simulate_fmu
+from fmpy import read_model_description, simulate_fmu
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
 from fmpy.util import read_csv
 from fmpy.validation import validate_fmu
 
 from fmu_src.common import StepParams
-from master.build import build_fmus
 from master.config import SimulationParams, load_config
 from pavement_fmu import Pavement as PavementModel, PavementParams, plate_section
 from vehicle_fmu import Vehicle as VehicleModel, VehicleParams
@@ -32,93 +29,6 @@ DATA = Path(__file__).resolve().parent / "data"
 #: a small plate so pavement runs take milliseconds (default plate, few modes)
 SMALL_MODES = dict(NM=40, NN=8)
 STEP = StepParams().step
-
-
-@pytest.fixture(scope="module")
-def unzipped(fmus, tmp_path_factory):
-    return {name: extract(str(path), str(tmp_path_factory.mktemp(name)))
-            for name, path in fmus.items()}
-
-
-class Instance:
-    """One FMU instance over fmpy's FMU2Slave, log messages collected."""
-
-    def __init__(self, fmu_path, unzipdir, name="test"):
-        self.md = read_model_description(str(fmu_path))
-        self.vars = {v.name: v for v in self.md.modelVariables}
-        self.messages = []
-        self.callbacks = fmi2CallbackFunctions()
-        self.callbacks.logger = fmi2CallbackLoggerTYPE(self._log)
-        self.callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        self.callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=unzipdir,
-                             modelIdentifier=self.md.coSimulation.modelIdentifier,
-                             instanceName=name)
-        self.fmu.instantiate(callbacks=self.callbacks, loggingOn=True)
-
-    def _log(self, _env, _name, status, _category, message):
-        self.messages.append((status, message.decode("utf-8", "replace")))
-
-    def log_text(self):
-        return "\n".join(text for _, text in self.messages)
-
-    def refs(self, names):
-        return [self.vars[n].valueReference for n in names]
-
-    def set(self, **values):
-        for name, value in values.items():
-            kind = self.vars[name].type
-            setter, cast = {"Real": (self.fmu.setReal, float),
-                            "Integer": (self.fmu.setInteger, int),
-                            "Boolean": (self.fmu.setBoolean, bool)}[kind]
-            setter(self.refs([name]), [cast(value)])
-
-    def set_inputs(self, prefix, values):
-        names = [f"{prefix}{i}" for i in range(1, len(values) + 1)]
-        self.fmu.setReal(self.refs(names), [float(v) for v in values])
-
-    def get(self, *names):
-        return np.array(self.fmu.getReal(self.refs(names)))
-
-    def tires(self, prefix):
-        return self.get(*[f"{prefix}{i}" for i in range(1, 5)])
-
-    def outputs(self):
-        return self.get(*[u.variable.name for u in self.md.outputs])
-
-    def start(self, parameters=None, inputs=None, exit=True):
-        self.fmu.setupExperiment(startTime=0.0)
-        self.set(**(parameters or {}))
-        self.fmu.enterInitializationMode()
-        for prefix, values in (inputs or {}).items():
-            self.set_inputs(prefix, values)
-        if exit:
-            self.fmu.exitInitializationMode()
-        return self
-
-    def close(self):
-        if self.fmu is None:
-            return
-        try:
-            self.fmu.terminate()
-        except FMICallException:
-            pass
-        self.fmu.freeInstance()
-        self.fmu = None
-
-
-@pytest.fixture
-def instance(fmus, unzipped):
-    opened = []
-
-    def open_instance(name):
-        inst = Instance(fmus[name], unzipped[name], name)
-        opened.append(inst)
-        return inst
-
-    yield open_instance
-    for inst in opened:
-        inst.close()
 
 
 # -- build and model description ------------------------------------------------------

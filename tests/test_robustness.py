@@ -11,7 +11,6 @@ line; and property-based checks of the models over valid parameter sets.
   cleanly, keeps the rows recorded so far; ``vrcosim`` writes them and exits
   non-zero with one line (a traceback only with --debug).
 """
-import dataclasses
 import gc
 import logging
 import math
@@ -22,10 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from fmpy import calloc, extract, free, read_model_description
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 from master.config import load_config
@@ -47,78 +43,6 @@ CLI_SMALL = ["--set", "dt=2e-4", "--set", "NM=40", "--set", "NN=8", "--set", "pr
 
 
 # -- an FMU instance over fmpy, statuses and log messages kept ---------------------------
-@pytest.fixture(scope="module")
-def unzipped(fmus, tmp_path_factory):
-    return {name: extract(str(path), str(tmp_path_factory.mktemp(name)))
-            for name, path in fmus.items()}
-
-
-class Instance:
-    def __init__(self, fmu_path, unzipdir, name):
-        self.md = read_model_description(str(fmu_path))
-        self.vars = {v.name: v for v in self.md.modelVariables}
-        self.messages = []
-        self.callbacks = fmi2CallbackFunctions()
-        self.callbacks.logger = fmi2CallbackLoggerTYPE(
-            lambda _env, _name, status, category, message: self.messages.append(
-                (status, (category or b"").decode(), (message or b"").decode("utf-8", "replace"))))
-        self.callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        self.callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=unzipdir,
-                             modelIdentifier=self.md.coSimulation.modelIdentifier,
-                             instanceName=name)
-        self.fmu.instantiate(callbacks=self.callbacks, loggingOn=True)
-
-    def log(self):
-        return "\n".join(text for _, _, text in self.messages)
-
-    def set(self, **values):
-        for name, value in values.items():
-            v = self.vars[name]
-            setter, cast = {"Real": (self.fmu.setReal, float), "Integer": (self.fmu.setInteger, int),
-                            "Boolean": (self.fmu.setBoolean, bool)}[v.type]
-            setter([v.valueReference], [cast(value)])
-
-    def outputs(self):
-        return np.array(self.fmu.getReal([u.variable.valueReference for u in self.md.outputs]))
-
-    def start(self, **parameters):
-        self.fmu.setupExperiment(startTime=0.0)
-        self.set(**parameters)
-        self.fmu.enterInitializationMode()
-        return self
-
-    def failing(self, call, *args):
-        """Call an FMI function that must fail; returns its status."""
-        with pytest.raises(FMICallException) as info:
-            getattr(self.fmu, call)(*args)
-        return info.value.status
-
-    def close(self):
-        if self.fmu is not None:
-            try:
-                self.fmu.terminate()
-            except FMICallException:
-                pass
-            self.fmu.freeInstance()
-            self.fmu = None
-
-
-@pytest.fixture
-def instance(fmus, unzipped):
-    opened = []
-
-    def open_instance(name):
-        inst = Instance(fmus[name], unzipped[name], name)
-        opened.append(inst)
-        return inst
-
-    yield open_instance
-    for inst in opened:
-        inst.close()
-    gc.collect()
-
-
 def _small(name):
     return dict(SMALL_MODES) if name == "pavement" else {}
 
@@ -141,18 +65,18 @@ BAD_PARAMETERS = [
 def test_non_physical_parameter_fails_initialization_naming_it_and_its_range(
         instance, name, parameter, value):
     meta = SPECS[name][parameter]
-    inst = instance(name).start(**{**_small(name), parameter: value})
+    inst = instance(name).start({**_small(name), parameter: value}, exit=False)
     assert inst.failing("exitInitializationMode") == FMI_FATAL
-    log = inst.log()
+    log = inst.log_text()
     assert f"parameter {parameter}={value!r}" in log
     assert describe_range(meta) in log            # e.g. "> 0.0", "in (-1.0, 0.5)", ">= 1"
     assert "exitInitializationMode at t = 0 s failed" in log
     # the instance refuses to step, and the host goes on with a new one
     assert inst.failing("doStep", 0.0, 0.01) == FMI_DISCARD
-    assert "not initialised" in inst.log()
+    assert "not initialised" in inst.log_text()
     inst.close()
     gc.collect()
-    good = instance(name).start(**_small(name))
+    good = instance(name).start(_small(name), exit=False)
     good.fmu.exitInitializationMode()
     assert np.isfinite(good.outputs()).all()
 
@@ -163,13 +87,13 @@ def test_non_physical_parameter_fails_initialization_naming_it_and_its_range(
 def test_step_above_the_stability_limit_is_refused_with_the_largest_stable_step(
         instance, name, model):
     limit = model().max_stable_step()
-    inst = instance(name).start(**_small(name), step=1.01 * limit)
+    inst = instance(name).start({**_small(name), "step": 1.01 * limit}, exit=False)
     assert inst.failing("exitInitializationMode") == FMI_FATAL
-    assert "parameter step=" in inst.log()
-    assert f"largest stable step {limit:.6g} s" in inst.log()
-    ok = instance(name).start(**_small(name), step=0.99 * limit)
+    assert "parameter step=" in inst.log_text()
+    assert f"largest stable step {limit:.6g} s" in inst.log_text()
+    ok = instance(name).start({**_small(name), "step": 0.99 * limit}, exit=False)
     ok.fmu.exitInitializationMode()
-    assert f"largest stable step {limit:.6g} s" in ok.log()     # the start's info message
+    assert f"largest stable step {limit:.6g} s" in ok.log_text()     # the start's info message
     for n in range(10):
         ok.fmu.doStep(n * 0.05, 0.05)
     assert np.isfinite(ok.outputs()).all()
@@ -233,7 +157,7 @@ def test_the_stability_limit_is_where_the_vehicle_integration_turns_unstable(fac
     ("pavement", "vxt1", math.inf)])
 def test_non_finite_input_fails_the_step_naming_the_time_and_the_input(
         instance, name, variable, value):
-    inst = instance(name).start(**_small(name))
+    inst = instance(name).start(_small(name), exit=False)
     inst.fmu.exitInitializationMode()
     inst.fmu.doStep(0.0, 0.01)
     before = inst.outputs()
@@ -254,12 +178,12 @@ def test_non_finite_input_fails_the_step_naming_the_time_and_the_input(
 
 @pytest.mark.fmu
 def test_non_finite_input_in_initialization_mode_fails_the_read(instance):
-    inst = instance("vehicle").start()
+    inst = instance("vehicle").start(exit=False)
     inst.set(zc1=math.nan)
     vr = [inst.vars["Ft1"].valueReference]
     assert inst.failing("getReal", vr) == FMI_FATAL
-    assert "getReal in initialization mode at t = 0 s failed: " in inst.log()
-    assert "input zc1 = nan is not finite" in inst.log()
+    assert "getReal in initialization mode at t = 0 s failed: " in inst.log_text()
+    assert "input zc1 = nan is not finite" in inst.log_text()
 
 
 @pytest.mark.fmu
@@ -269,10 +193,10 @@ def test_non_finite_input_in_initialization_mode_fails_the_read(instance):
     (0.0, math.nan, "communication step H = nan s must be > 0"),
     (0.5, 0.01, "currentCommunicationPoint 0.5 s differs from the FMU's time 0.0 s")])
 def test_bad_communication_step_fails_the_step_naming_it(instance, t, H, cause):
-    inst = instance("vehicle").start()
+    inst = instance("vehicle").start(exit=False)
     inst.fmu.exitInitializationMode()
     assert inst.failing("doStep", t, H) == FMI_DISCARD
-    assert cause in inst.log()
+    assert cause in inst.log_text()
 
 
 @pytest.mark.fmu
@@ -283,7 +207,7 @@ def test_bad_communication_step_fails_the_step_naming_it(instance, t, H, cause):
     # a road 10 km high: the tire and suspension laws do the same to the vehicle
     ("vehicle", [f"zc{i}" for i in range(1, 5)], 1e4)])
 def test_diverging_state_fails_the_step_never_a_silent_nan(instance, name, variables, value):
-    inst = instance(name).start(**_small(name))
+    inst = instance(name).start(_small(name), exit=False)
     inst.fmu.exitInitializationMode()
     H = 2e-4
     inst.fmu.doStep(0.0, H)
@@ -302,7 +226,7 @@ def test_diverging_state_fails_the_step_never_a_silent_nan(instance, name, varia
     assert f"doStep(t = {n * H:.9g} s" in text and f"at t = {(n + 1) * H:.9g} s" in text
     assert "not finite (the model diverged)" in text
     assert inst.failing("doStep", (n + 1) * H, H) == FMI_DISCARD
-    assert "an earlier step failed" in inst.log()
+    assert "an earlier step failed" in inst.log_text()
     # a state saved before the failure goes on
     inst.fmu.setFMUstate(saved)
     inst.fmu.freeFMUstate(saved)
