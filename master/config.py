@@ -9,7 +9,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from vrcommon.errors import ConfigError, ParameterError
-from vrcommon.params import build, check_value, field_specs, spec, validate
+from vrcommon.params import build, field_specs, spec, validate
 from vehicle_fmu.params import VehicleParams
 from pavement_fmu.params import PavementParams
 
@@ -113,8 +113,8 @@ def config_from_values(base, overrides=None):
         values[name] = value
     grouped = {section: {} for section in SECTIONS}
     for name, value in values.items():
-        section = SECTION_OF[name]
-        grouped[section][name] = check_value(name, value, field_specs(SECTIONS[section])[name])
+        # each dataclass checks and coerces its own fields on construction
+        grouped[SECTION_OF[name]][name] = value
     return Config(**{section: build(SECTIONS[section], grouped[section]) for section in SECTIONS})
 
 

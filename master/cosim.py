@@ -120,12 +120,12 @@ def initialize(slaves, start="loop", inputs=None):
         slave.exit_initialization()
 
 
-def open_slaves(config, fmu_dir=None, values=None):
-    """Instantiate both FMUs (built on demand) in initialization mode;
-    ``values``: fmu_parameters(config), computed when omitted."""
-    from .build import ensure_fmus
+def open_slaves(config, paths, values=None):
+    """Instantiate both FMUs, ``paths`` = (Vehicle.fmu, Pavement.fmu), in
+    initialization mode; ``values``: fmu_parameters(config), computed when
+    omitted."""
     from .slaves import FMUSlave
-    vehicle_path, pavement_path = ensure_fmus(fmu_dir)
+    vehicle_path, pavement_path = paths
     vehicle_values, pavement_values = fmu_parameters(config) if values is None else values
     slaves = {}
     try:
@@ -173,12 +173,12 @@ def run_cosim(config, algorithm="jacobi", step=None, extrapolation=None, fmu_dir
     if start not in START_MODES:
         raise ParameterError(f"unknown start {start!r} (known: {', '.join(START_MODES)})")
     from .build import ensure_fmus
-    ensure_fmus(fmu_dir)          # a build on demand is not part of the run's wall time
+    paths = ensure_fmus(fmu_dir)  # a build on demand is not part of the run's wall time
     wall0 = _time.perf_counter()
     observer = observer if observer is not None else RecordingObserver(steps + 1)
     values = fmu_parameters(config)
     inputs = None if start == "loop" else start_inputs(config, values[0])
-    slaves = open_slaves(config, fmu_dir, values)
+    slaves = open_slaves(config, paths, values)
     max_iterations = 1
     try:
         alg = make_algorithm(algorithm, slaves, CONNECTIONS, step, extrapolation,
