@@ -153,15 +153,35 @@ class ModelSlave(Fmi2Slave):
         for cls in self.all_parameter_classes():
             for name, meta in field_specs(cls).items():
                 self._register_parameter(cls, name, meta)
-        for causality, signals in ((Fmi2Causality.input, self.inputs),
-                                   (Fmi2Causality.output, self.outputs)):
-            for sig in signals:
-                for index, (name, start) in enumerate(zip(sig.names, sig.start)):
-                    var = Real(name, causality=causality, description=sig.describe(index))
-                    self._add(name, start, var, sig.unit)
-        self._input_names = [n for sig in self.inputs for n in sig.names]
+        # the inputs and outputs live in one array, inputs first, so that
+        # getReal and setReal of many of them are one indexing operation
+        # (pythonfmu's own loop calls a getter per variable: tens of
+        # microseconds a step that a master pays twice per FMU)
+        signals = [(Fmi2Causality.input, sig) for sig in self.inputs] + \
+                  [(Fmi2Causality.output, sig) for sig in self.outputs]
+        self._signals = np.array([v for _, sig in signals for v in sig.start], dtype=float)
+        self._input_count = sum(len(sig.start) for sig in self.inputs)
+        self._input_values = self._signals[:self._input_count]
+        self._output_values = self._signals[self._input_count:]
+        self._signal_slices = {}
+        self._signal_position = {}          # value reference -> index in _signals
+        position = 0
+        for causality, sig in signals:
+            self._signal_slices[sig.name] = slice(position, position + len(sig.start))
+            for index, name in enumerate(sig.names):
+                # outputs have no setter: set_real refuses them by name
+                setter = (functools.partial(self._signals.__setitem__, position)
+                          if causality == Fmi2Causality.input else None)
+                var = Real(name, causality=causality, description=sig.describe(index),
+                           getter=functools.partial(self._signals.item, position),
+                           setter=setter)
+                self._add(name, None, var, sig.unit)
+                self._signal_position[var.value_reference] = position
+                position += 1
         self._output_refs = {var.value_reference for var in self.vars.values()
                              if var.causality == Fmi2Causality.output}
+        self._get_index = {}                # tuple of value references -> index array
+        self._set_index = {}
 
     # -- interface -----------------------------------------------------------------
     #: start values that differ from the dataclass defaults (name -> value)
@@ -172,9 +192,12 @@ class ModelSlave(Fmi2Slave):
         return tuple(cls.parameter_classes) + (StepParams,)
 
     def _add(self, name, start, var, unit):
+        """Register ``var``; a parameter is the attribute ``name`` (start
+        value ``start``), a signal (start None) has its own getter."""
         if hasattr(self, name):
             raise AttributeError(f"FMI variable {name!r} clashes with an attribute of the slave")
-        setattr(self, name, start)
+        if start is not None:
+            setattr(self, name, start)
         self.register_variable(var, nested=False)
         if unit not in ("", None):
             self._units[name] = unit
@@ -190,31 +213,36 @@ class ModelSlave(Fmi2Slave):
         self._parameter_names.append(name)
 
     def write(self, name, values):
-        """Set the outputs name1..name4."""
-        for n, value in zip(tire_names(name), values):
-            setattr(self, n, float(value))
+        """Set the output ``name`` (one value) or name1..name4 (four)."""
+        self._signals[self._signal_slices[name]] = values
 
     def _read_inputs(self, when=None):
         """The inputs, shape (len(inputs), 4); a non-finite one raises,
         ``when`` (if given) opening the message."""
-        u = np.array([[getattr(self, n) for n in sig.names] for sig in self.inputs], dtype=float)
-        bad = ~np.isfinite(u)
-        if bad.any():
-            i, j = np.argwhere(bad)[0]
+        u = self._input_values.reshape(len(self.inputs), TIRES).copy()
+        if not np.isfinite(u).all():
+            i, j = np.argwhere(~np.isfinite(u))[0]
             name = self.inputs[i].names[j]
             raise SimulationError(_when(when, f"input {name} = {float(u[i, j])!r} is not finite"))
         return u
 
     def _check_finite(self, when=None):
-        names = [n for sig in self.outputs for n in sig.names]
-        values = np.array([getattr(self, n) for n in names])
+        values = self._output_values
         if not np.isfinite(values).all():
-            name = names[int(np.flatnonzero(~np.isfinite(values))[0])]
-            raise SimulationError(_when(when, f"output {name} = {getattr(self, name)!r} is not "
+            name = [n for sig in self.outputs for n in sig.names][
+                int(np.flatnonzero(~np.isfinite(values))[0])]
+            raise SimulationError(_when(when, f"output {name} = {self.output(name)!r} is not "
                                               "finite (the model diverged)"))
         if not self.state_is_finite():
             raise SimulationError(_when(when, "the model state is not finite (the model "
                                               "diverged)"))
+
+    def output(self, name):
+        """The current value of the output (or input) variable ``name``."""
+        return self.vars[self._value_reference(name)].getter()
+
+    def _value_reference(self, name):
+        return next(vr for vr, var in self.vars.items() if var.name == name)
 
     def state_is_finite(self):
         """Whether the model's state is finite beyond what the outputs show;
@@ -257,12 +285,55 @@ class ModelSlave(Fmi2Slave):
         # start-up loop sets inputs and reads outputs until they agree)
         if self._initializing and not self._output_refs.isdisjoint(vrs):
             self._start("getReal in initialization mode")
-        return super().get_real(vrs)
+        index = self._signal_index(self._get_index, vrs, self._signal_position)
+        if index is None:
+            self._check_references("getReal", vrs)
+            return super().get_real(vrs)
+        return self._signals[index].tolist()
+
+    def set_real(self, vrs, values):
+        index = self._signal_index(self._set_index, vrs, self._input_position)
+        if index is not None:
+            self._signals[index] = values
+            return
+        self._check_references("setReal", vrs)
+        outputs = [self.vars[vr].name for vr in vrs if vr in self._output_refs]
+        if outputs:
+            message = f"setReal: {outputs[0]} is an output; FMI 2.0 does not let it be set"
+            self._raise_to_host(SimulationError(message), message)
+        return super().set_real(vrs, values)
+
+    def _check_references(self, call, vrs):
+        unknown = [vr for vr in vrs if vr not in self.vars]
+        if unknown:
+            message = f"{call}: no variable has the value reference {unknown[0]}"
+            self._raise_to_host(SimulationError(message), message)
+
+    @functools.cached_property
+    def _input_position(self):
+        return {vr: i for vr, i in self._signal_position.items() if i < self._input_count}
+
+    @staticmethod
+    def _signal_index(cache, vrs, positions):
+        """Index array into _signals for value references that are all in
+        ``positions``, else None (cached per tuple of references)."""
+        key = tuple(vrs)
+        try:
+            return cache[key]
+        except KeyError:
+            pass
+        index = None
+        if key and all(vr in positions for vr in key):
+            index = np.array([positions[vr] for vr in key], dtype=np.intp)
+        if len(cache) < 64:         # a master asks for a few fixed sets
+            cache[key] = index
+        return index
 
     def _start(self, when):
         """Start the model from the parameters and the inputs at the start
         time and set the outputs, unless neither changed since the last start."""
-        key = tuple(getattr(self, n) for n in self._parameter_names + self._input_names)
+        key = (tuple(getattr(self, n) for n in self._parameter_names)
+               + tuple(self._input_values.tolist()))
         if self.model is not None and key == self._start_key:
             return
         when = f"{when} at t = {self._start_time:.9g} s"
@@ -334,11 +405,12 @@ class ModelSlave(Fmi2Slave):
             # a non-finite result is reported below through the FMI log, with
             # the time; numpy's overflow warnings would only add noise
             with np.errstate(all="ignore"):
-                for j in range(1, k + 1):
+                for j in range(1, k):
                     frac = j / k
-                    # (1 - 1)*prev + 1*new is exactly new at the end of the step
                     result = self.substep(h, t_base + (n + j - 1) * h,
                                           (1.0 - frac) * prev + frac * new)
+                # the last sub-step ends at t + H, where the input is ``new``
+                result = self.substep(h, t_base + (n + k - 1) * h, new)
             self._clock = (t_base, n + k, h)
             self._prev = new
             self.publish(self.time, result)
@@ -352,7 +424,8 @@ class ModelSlave(Fmi2Slave):
     # -- FMU state -----------------------------------------------------------------
     def _get_fmu_state(self):
         return dict(
-            values={var.name: getattr(self, var.name) for var in self.vars.values()},
+            values={name: getattr(self, name) for name in self._parameter_names},
+            signals=self._signals.copy(),
             model=None if self.model is None else self.get_model_state(),
             prev=None if self._prev is None else self._prev.copy(),
             clock=self._clock, failure=self._failure, start_time=self._start_time,
@@ -369,6 +442,7 @@ class ModelSlave(Fmi2Slave):
             raise SimulationError(state["error"])
         for name, value in state["values"].items():
             setattr(self, name, value)
+        self._signals[:] = state["signals"]
         if state["model"] is None:
             self.model = None
         else:

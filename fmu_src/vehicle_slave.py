@@ -119,9 +119,12 @@ class Vehicle(Fmi2Slave):
         self.write("xt", x)
         self.write("yt", y)
         self.write("vxt", vx)
-        self.ab = float(m.body_acceleration())
-        self.zb, self.theta, self.phi = map(float, m.state.z[:3])
-        self.write("zt", m.state.z[3:])
+        self.write("ab", m.body_acceleration())
+        z = m.state.z
+        self.write("zb", z[0])
+        self.write("theta", z[1])
+        self.write("phi", z[2])
+        self.write("zt", z[3:])
 
     def get_model_state(self):
         return self.model.state.get_state()

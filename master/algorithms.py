@@ -12,6 +12,7 @@ each algorithm sets, per input, its best estimate of the source output at
 t_{n+1}: extrapolated (Jacobi), freshly computed (Gauss-Seidel, for slaves
 already stepped), or iterated to a fixed point (iterative).
 """
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -21,6 +22,26 @@ from vrcommon.errors import ParameterError, SimulationError
 #: extrapolation to t_{n+1} from y_n, y_{n-1}, y_{n-2} (uniform step): the
 #: Lagrange polynomial of that order through the newest points
 EXTRAPOLATION_WEIGHTS = {0: (1.0,), 1: (2.0, -1.0), 2: (3.0, -3.0, 1.0)}
+
+
+class OutputValues(Mapping):
+    """{output: value} of one slave as read at the last communication point:
+    the names and the array as read, looked up by name without a dict being
+    built at every step (``names``, ``values`` for array access)."""
+
+    __slots__ = ("names", "values", "_index")
+
+    def __init__(self, names, values, index):
+        self.names, self.values, self._index = names, values, index
+
+    def __getitem__(self, name):
+        return float(self.values[self._index[name]])
+
+    def __iter__(self):
+        return iter(self.names)
+
+    def __len__(self):
+        return len(self.names)
 
 
 @dataclass(frozen=True)
@@ -46,8 +67,14 @@ class Extrapolator:
     def predict(self):
         """Estimate at the next communication point; lower order while the
         history is short."""
-        weights = EXTRAPOLATION_WEIGHTS[min(self.order, len(self.history) - 1)]
-        return sum(w * y for w, y in zip(weights, self.history))
+        order = min(self.order, len(self.history) - 1)
+        if order == 0:
+            return self.history[0]
+        weights = EXTRAPOLATION_WEIGHTS[order]
+        estimate = weights[0] * self.history[0]
+        for w, y in zip(weights[1:], self.history[1:]):
+            estimate += w * y
+        return estimate
 
     def get_state(self):
         return [h.copy() for h in self.history]
@@ -96,15 +123,32 @@ class Algorithm:
             if c.output not in self.outputs_of[c.source]:
                 self.outputs_of[c.source].append(c.output)
             self.inputs_of[c.target].append(c)
+        # a target's inputs are set in one call, grouped by source: per
+        # source, the positions of its outputs in its exchanged vector
+        self.input_names = {}
+        self._gather = {}
+        for target, conns in self.inputs_of.items():
+            sources = list(dict.fromkeys(c.source for c in conns))
+            grouped = [c for source in sources for c in conns if c.source == source]
+            self.input_names[target] = tuple(c.input for c in grouped)
+            self._gather[target] = [
+                (source, np.array([self.outputs_of[source].index(c.output)
+                                   for c in grouped if c.source == source], dtype=np.intp))
+                for source in sources]
         # what is read after each step: the exchanged outputs, then what an
         # observer asked for (one get call per slave and step)
-        self.read_of = {name: list(outs) for name, outs in self.outputs_of.items()}
+        self.read_of = {name: tuple(outs) for name, outs in self.outputs_of.items()}
         for name, outs in (observed or {}).items():
-            self.read_of[name] += [o for o in outs if o not in self.read_of[name]]
+            self.read_of[name] += tuple(o for o in outs if o not in self.read_of[name])
+        self._read_index = {name: {o: i for i, o in enumerate(outs)}
+                            for name, outs in self.read_of.items()}
         self.extrapolators = {name: Extrapolator(extrapolation) for name in self.slaves}
+        #: {slave: OutputValues} of everything read at the last step
         self.latest = {}
+        #: {slave: array of the exchanged outputs (outputs_of order)} at the last step
+        self.exchanged = {}
         self.floor = floor
-        self.scale = {}
+        self.scale = {name: np.full(len(outs), floor) for name, outs in self.outputs_of.items()}
 
     def time(self, n):
         return n * self.step
@@ -112,11 +156,12 @@ class Algorithm:
     def _read(self, name):
         names = self.read_of[name]
         values = np.asarray(self.slaves[name].get_outputs(names), dtype=float)
-        if not np.all(np.isfinite(values)):
+        if not np.isfinite(values).all():
             bad = names[int(np.flatnonzero(~np.isfinite(values))[0])]
             raise SimulationError(f"{name}: output {bad} is not finite", None)
-        self.latest[name] = dict(zip(names, values))
-        return values[:len(self.outputs_of[name])]
+        self.latest[name] = OutputValues(names, values, self._read_index[name])
+        self.exchanged[name] = exchanged = values[:len(self.outputs_of[name])]
+        return exchanged
 
     def initialize(self):
         for name in self.slaves:
@@ -124,28 +169,25 @@ class Algorithm:
         self._update_scale()
 
     def _update_scale(self):
-        for name, values in self.latest.items():
-            for output in self.outputs_of[name]:
-                key = (name, output)
-                self.scale[key] = max(self.scale.get(key, self.floor), abs(values[output]))
+        for name, values in self.exchanged.items():
+            np.maximum(self.scale[name], np.abs(values), out=self.scale[name])
 
-    def _inputs_for(self, target, source_values):
-        """{input: value} for ``target`` from {source: {output: value}}."""
-        return {c.input: source_values[c.source][c.output] for c in self.inputs_of[target]}
+    def _set_inputs(self, target, source_values):
+        """Set the inputs of ``target`` from {source: exchanged array}."""
+        parts = [source_values[source][index] for source, index in self._gather[target]]
+        if parts:
+            self.slaves[target].set_inputs(self.input_names[target],
+                                           parts[0] if len(parts) == 1 else np.concatenate(parts))
 
     def _predicted(self):
-        out = {}
-        for name in self.slaves:
-            values = self.extrapolators[name].predict()
-            out[name] = dict(zip(self.outputs_of[name], values))
-        return out
+        return {name: self.extrapolators[name].predict() for name in self.slaves}
 
     def _finish(self, coupled=False):
         if coupled:
             # the scales only serve the convergence test of coupled steps
             self._update_scale()
         for name in self.slaves:
-            self.extrapolators[name].push([self.latest[name][o] for o in self.outputs_of[name]])
+            self.extrapolators[name].push(self.exchanged[name])
 
     def do_step(self, n):
         """Advance from t_n to t_{n+1}; returns a StepReport."""
@@ -166,24 +208,25 @@ class Algorithm:
         try:
             guess = self._predicted()
             for iteration in range(1, max_iterations + 1):
-                for name, slave in self.slaves.items():
-                    slave.set_inputs(self._inputs_for(name, guess))
+                for name in self.slaves:
+                    self._set_inputs(name, guess)
                 for slave in self.slaves.values():
                     slave.do_step(t, self.step)
                 for name in self.slaves:
                     self._read(name)
                 worst, where = 0.0, None
-                for name, values in self.latest.items():
-                    for output in self.outputs_of[name]:
-                        value = values[output]
-                        scale = max(self.scale.get((name, output), self.floor), abs(value))
-                        err = abs(value - guess[name][output]) / scale
-                        if err > worst:
-                            worst, where = err, f"{name}.{output}"
+                for name, values in self.exchanged.items():
+                    if not len(values):
+                        continue
+                    err = np.abs(values - guess[name]) / np.maximum(self.scale[name],
+                                                                    np.abs(values))
+                    i = int(np.argmax(err))
+                    if err[i] > worst:
+                        worst, where = float(err[i]), f"{name}.{self.outputs_of[name][i]}"
                 if worst <= tolerance:
                     self._finish(coupled=True)
                     return StepReport(True, iteration, worst)
-                guess = {name: dict(values) for name, values in self.latest.items()}
+                guess = dict(self.exchanged)
                 if iteration < max_iterations:
                     for name, slave in self.slaves.items():
                         slave.set_state(states[name])
@@ -203,8 +246,8 @@ class JacobiAlgorithm(Algorithm):
 
     def _explicit_step(self, n):
         predicted = self._predicted()
-        for name, slave in self.slaves.items():
-            slave.set_inputs(self._inputs_for(name, predicted))
+        for name in self.slaves:
+            self._set_inputs(name, predicted)
         for slave in self.slaves.values():
             slave.do_step(self.time(n), self.step)
         for name in self.slaves:
@@ -229,11 +272,9 @@ class GaussSeidelAlgorithm(Algorithm):
     def _explicit_step(self, n):
         values = self._predicted()
         for name in self.order:
-            slave = self.slaves[name]
-            slave.set_inputs(self._inputs_for(name, values))
-            slave.do_step(self.time(n), self.step)
-            self._read(name)
-            values[name] = self.latest[name]
+            self._set_inputs(name, values)
+            self.slaves[name].do_step(self.time(n), self.step)
+            values[name] = self._read(name)
         self._finish()
         return StepReport()
 

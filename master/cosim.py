@@ -99,20 +99,20 @@ def initialize(slaves, start="loop", inputs=None):
     """
     if start != "loop":
         for name, slave in slaves.items():
-            slave.set_inputs(inputs[name])
+            slave.set_inputs(tuple(inputs[name]), list(inputs[name].values()))
             slave.exit_initialization()
         return
     vehicle, pavement = slaves["vehicle"], slaves["pavement"]
-    positions = dict(zip(POSITIONS, vehicle.get_outputs(POSITIONS)))
+    positions = vehicle.get_outputs(POSITIONS)
 
     def vehicle_forces(zc, vzc):
-        vehicle.set_inputs(dict(zip(PAVEMENT_TO_VEHICLE, np.concatenate([zc, vzc]))))
-        return np.asarray(vehicle.get_outputs(FORCES))
+        vehicle.set_inputs(PAVEMENT_TO_VEHICLE, np.concatenate([zc, vzc]))
+        return vehicle.get_outputs(FORCES)
 
     def pavement_surface(force):
-        pavement.set_inputs({**positions, **dict(zip(FORCES, np.zeros(4) if force is None
-                                                     else force))})
-        values = np.asarray(pavement.get_outputs(PAVEMENT_TO_VEHICLE))
+        force = np.zeros(4) if force is None else force
+        pavement.set_inputs(POSITIONS + FORCES, np.concatenate([positions, force]))
+        values = pavement.get_outputs(PAVEMENT_TO_VEHICLE)
         return values[:4], values[4:]
 
     consistent_start(vehicle_forces, pavement_surface)

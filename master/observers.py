@@ -1,5 +1,7 @@
 """Observers: called by the run loop at every communication point, apart
 from the algorithms (they read slaves, never step them)."""
+import numpy as np
+
 from .results import COLUMNS, Recorder
 
 #: where each recorded column comes from
@@ -12,19 +14,35 @@ class RecordingObserver:
 
     ``outputs`` ({slave: [output, ...]}) is what it needs; the algorithm reads
     those together with the exchanged outputs, in one call per slave and
-    step, and hands them over as {slave: {output: value}}.
+    step, and hands them over as {slave: {output: value}} (a mapping per
+    slave; master.algorithms.OutputValues, whose arrays are gathered here
+    without a lookup per column).
     """
 
     def __init__(self, capacity):
         self.recorder = Recorder(capacity)
         self.outputs = {src: [c for c in COLUMNS[1:] if COLUMN_SOURCE[c] == src]
                         for src in ("vehicle", "pavement")}
+        self._layout = self._gather = None
 
     def observe(self, t, values):
-        row = {"time": t}
-        for source, names in self.outputs.items():
-            row.update((name, values[source][name]) for name in names)
-        self.recorder.append(**row)
+        layout = tuple(getattr(values[src], "names", None) for src in self.outputs)
+        if None in layout:
+            row = [t] + [values[COLUMN_SOURCE[c]][c] for c in COLUMNS[1:]]
+        else:
+            if layout != self._layout:
+                self._layout, self._gather = layout, self._gather_index(layout)
+            joined = np.concatenate([values[src].values for src in self.outputs])
+            row = [t] + joined[self._gather].tolist()
+        self.recorder.append_row(row)
+
+    def _gather_index(self, layout):
+        """Positions of COLUMNS[1:] in the slaves' read arrays joined in order."""
+        offset, position = 0, {}
+        for src, names in zip(self.outputs, layout):
+            position.update({(src, n): offset + i for i, n in enumerate(names)})
+            offset += len(names)
+        return np.array([position[COLUMN_SOURCE[c], c] for c in COLUMNS[1:]], dtype=np.intp)
 
     def rows(self):
         return self.recorder.rows()

@@ -19,6 +19,8 @@ class Recorder:
 
     def __init__(self, capacity):
         self.data = np.zeros(capacity, dtype=DTYPE)
+        #: the same memory as a (capacity, len(COLUMNS)) float table
+        self._table = self.data.view(float).reshape(capacity, len(COLUMNS))
         self.count = 0
 
     def append(self, **values):
@@ -29,7 +31,7 @@ class Recorder:
 
     def append_row(self, row):
         """Append a full row given as a float sequence in COLUMNS order."""
-        self.data[self.count] = tuple(row)
+        self._table[self.count] = row
         self.count += 1
 
     def rows(self):

@@ -16,10 +16,13 @@ import re
 import shutil
 import tempfile
 
+import numpy as np
+
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2Real, fmi2True,
+                       fmi2ValueReference)
 from fmpy import calloc, free
 
 from vrcommon.errors import ParameterError, SimulationError
@@ -79,6 +82,7 @@ class FMUSlave:
         self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
         self._call("instantiate", callbacks=self._callbacks, loggingOn=True)
         self._vr_cache = {}
+        self._buffers = {}
 
     # -- errors and logging ------------------------------------------------------
     def _on_log(self, _env, _instance, status, category, message):
@@ -103,6 +107,8 @@ class FMUSlave:
             return getattr(self.fmu, function)(*args, **kwargs)
         except FMICallException as exc:
             detail = self.last_error()
+            if function.startswith("fmi2"):         # the fmpy method's name
+                function = function[4].lower() + function[5:]
             raise SimulationError(f"{self.name}: {function} failed at t = {self.time:.6g} s"
                                   + (f": {detail}" if detail else f" ({exc})"), self.time) from None
 
@@ -139,16 +145,36 @@ class FMUSlave:
         self._call("exitInitializationMode")
 
     # -- the slave interface ----------------------------------------------------------
-    def set_inputs(self, values):
-        names = list(values)
-        self._call("setReal", self._refs(names), [float(values[n]) for n in names])
+    def _buffer(self, names):
+        """(value references, values) as ctypes arrays for ``names`` and a
+        numpy view of the values: built once per set of names, so a step's
+        getReal and setReal convert nothing."""
+        key = tuple(names)
+        try:
+            return self._buffers[key]
+        except KeyError:
+            refs = self._refs(key)
+            values = (fmi2Real * len(refs))()
+            buffer = ((fmi2ValueReference * len(refs))(*refs), values,
+                      np.ctypeslib.as_array(values))
+            self._buffers[key] = buffer
+            return buffer
+
+    def set_inputs(self, names, values):
+        """Set the Real inputs ``names`` (a tuple) to ``values``."""
+        refs, buffer, view = self._buffer(names)
+        view[:] = values
+        self._call("fmi2SetReal", self.fmu.component, refs, len(view), buffer)
 
     def get_outputs(self, names):
-        return self._call("getReal", self._refs(names))
+        """The Real variables ``names`` (a tuple) as a new float array."""
+        refs, buffer, view = self._buffer(names)
+        self._call("fmi2GetReal", self.fmu.component, refs, len(view), buffer)
+        return view.copy()
 
     def do_step(self, t, h):
         self.time = t
-        self._call("doStep", t, h)
+        self._call("fmi2DoStep", self.fmu.component, t, h, fmi2True)
         self.time = t + h
 
     def get_state(self):

@@ -19,8 +19,8 @@ class LinearSlave:
         self.x, self.u_prev, self.u = x0, None, 0.0
         self.steps = 0
 
-    def set_inputs(self, values):
-        self.u = values["u"]
+    def set_inputs(self, names, values):
+        self.u = values[list(names).index("u")]
         if self.u_prev is None:
             self.u_prev = self.u
 
@@ -60,7 +60,7 @@ def system():
     slaves = {"A": LinearSlave("A", -1.0, 1.0, X0[0]), "B": LinearSlave("B", -3.0, 2.0, X0[1])}
     conns = [Connection("A", "x", "B", "u"), Connection("B", "x", "A", "u")]
     # the initial inputs: the other slave's output at t = 0
-    slaves["A"].set_inputs({"u": X0[1]}); slaves["B"].set_inputs({"u": X0[0]})
+    slaves["A"].set_inputs(("u",), [X0[1]]); slaves["B"].set_inputs(("u",), [X0[0]])
     return slaves, conns
 
 

@@ -191,6 +191,31 @@ def test_state_round_trip_is_bit_identical(instance, name):
     other.fmu.freeFMUstate(other_state)
 
 
+def test_get_and_set_of_any_variable_set_agree_with_one_at_a_time(instance):
+    """getReal/setReal of inputs and outputs go through one index array per
+    set of value references (fmu_src/common.py); any order, repeats, and sets
+    mixed with parameters must give what single-variable calls give."""
+    inst = instance("pavement").start(dict(SMALL_MODES), inputs=dict(Ft=[3e4, 2e4, 3e4, 2e4]))
+    inst.set_inputs("Ft", [1e4, 2e4, 3e4, 4e4])
+    inst.fmu.doStep(0.0, STEP)
+    names = ["w3", "Ft2", "zc1", "E1", "w3", "xt4", "vzc2", "h1"]
+    single = [inst.get(n)[0] for n in names]
+    np.testing.assert_array_equal(inst.get(*names), single)
+    np.testing.assert_array_equal(inst.get(*names[::-1]), single[::-1])
+    assert inst.get("Ft2", "Ft4").tolist() == [2e4, 4e4]
+    inst.fmu.setReal(inst.refs(["Ft4", "xt1", "Ft1"]), [7.0, 283.0, 5.0])
+    assert inst.tires("Ft").tolist() == [5.0, 2e4, 3e4, 7.0]
+    assert inst.get("xt1")[0] == 283.0
+    # an output cannot be set (FMI 2.0); the message names it
+    status = inst.failing("setReal", inst.refs(["zc1", "Ft1"]), [1.0, 2.0])
+    assert status >= 3
+    assert "zc1 is an output" in inst.log_text()
+    # so is a value reference the FMU does not have, and the host survives
+    assert inst.failing("getReal", [99999]) >= 3
+    assert inst.failing("setReal", [99999], [1.0]) >= 3
+    assert "no variable has the value reference 99999" in inst.log_text()
+
+
 # -- errors -----------------------------------------------------------------------------
 @pytest.mark.parametrize("name, bad, culprit", [
     ("vehicle", dict(m1=-1.0), "m1"), ("pavement", dict(nu1=0.6), "nu1"),
