@@ -107,6 +107,9 @@ class Signal:
 
 
 def _when(when, message):
+    """``message`` opened by ``when``: None, a string or a callable giving one."""
+    if callable(when):
+        when = when()
     return message if when is None else f"{when}: {message}"
 
 
@@ -163,11 +166,9 @@ class ModelSlave(Fmi2Slave):
         self._input_count = sum(len(sig.start) for sig in self.inputs)
         self._input_values = self._signals[:self._input_count]
         self._output_values = self._signals[self._input_count:]
-        self._signal_slices = {}
         self._signal_position = {}          # value reference -> index in _signals
         position = 0
         for causality, sig in signals:
-            self._signal_slices[sig.name] = slice(position, position + len(sig.start))
             for index, name in enumerate(sig.names):
                 # outputs have no setter: set_real refuses them by name
                 setter = (functools.partial(self._signals.__setitem__, position)
@@ -212,9 +213,10 @@ class ModelSlave(Fmi2Slave):
         self._add(name, default, var, meta["unit"] if kind is Real else "")
         self._parameter_names.append(name)
 
-    def write(self, name, values):
-        """Set the output ``name`` (one value) or name1..name4 (four)."""
-        self._signals[self._signal_slices[name]] = values
+    def write_outputs(self, *parts):
+        """Set every output: ``parts`` are 1-D sequences that join to the
+        outputs in the order of ``outputs``."""
+        self._output_values[:] = np.concatenate(parts)
 
     def _read_inputs(self, when=None):
         """The inputs, shape (len(inputs), 4); a non-finite one raises,
@@ -228,7 +230,9 @@ class ModelSlave(Fmi2Slave):
 
     def _check_finite(self, when=None):
         values = self._output_values
-        if not np.isfinite(values).all():
+        # a NaN or inf output makes the sum non-finite (the sum of finite
+        # outputs overflowing is sorted out by the element test)
+        if not math.isfinite(np.add.reduce(values)) and not np.isfinite(values).all():
             name = [n for sig in self.outputs for n in sig.names][
                 int(np.flatnonzero(~np.isfinite(values))[0])]
             raise SimulationError(_when(when, f"output {name} = {self.output(name)!r} is not "
@@ -265,13 +269,15 @@ class ModelSlave(Fmi2Slave):
         self.model = None
         self.params = [cls(**{name: getattr(self, name) for name in field_specs(cls)})
                        for cls in self.all_parameter_classes()]
+        self._step = self.params[-1].step
         self.model = self.make_model(*self.params[:-1])
         self._stable_step = self.model.max_stable_step()
         self._built_from = values
 
     @property
     def step_size(self):
-        return self.params[-1].step
+        """The internal step (s), ``step``, as the model was built with it."""
+        return self._step
 
     def enter_initialization_mode(self):
         self._initializing = True
@@ -385,18 +391,19 @@ class ModelSlave(Fmi2Slave):
         if self._failure is not None:
             raise SimulationError(f"an earlier step failed ({self._failure}); restore a state "
                                   "with fmi2SetFMUstate to go on")
-        now = self.time
+        t_base, n, h_old = self._clock
+        now = t_base if h_old is None else t_base + n * h_old
         if not (math.isfinite(H) and H > 0.0):
             raise SimulationError(f"communication step H = {H!r} s must be > 0")
         if abs(current_time - now) > TIME_SLACK * max(abs(now), H):
             raise SimulationError(f"currentCommunicationPoint {current_time!r} s differs from "
                                   f"the FMU's time {now!r} s")
         t_end = current_time + H
-        new = self._read_inputs(f"at t = {t_end:.9g} s (end of the step)")
+        # messages are formatted only on failure (a step is a few microseconds)
+        new = self._read_inputs(lambda: f"at t = {t_end:.9g} s (end of the step)")
         self.check_inputs(new)
-        k = max(1, math.ceil(H / self.step_size - SUBSTEP_SLACK))
+        k = max(1, math.ceil(H / self._step - SUBSTEP_SLACK))
         h = H / k
-        t_base, n, h_old = self._clock
         if h != h_old:
             # a new sub-step size restarts the counter where the old one ended
             t_base, n = now, 0
@@ -413,8 +420,9 @@ class ModelSlave(Fmi2Slave):
                 result = self.substep(h, t_base + (n + k - 1) * h, new)
             self._clock = (t_base, n + k, h)
             self._prev = new
-            self.publish(self.time, result)
-            self._check_finite(f"at t = {self.time:.9g} s")
+            t = t_base + (n + k) * h
+            self.publish(t, result)
+            self._check_finite(lambda: f"at t = {t:.9g} s")
         except Exception as exc:
             message = describe_error(exc)
             self._failure = message if message.startswith("at t = ") else \

@@ -100,8 +100,7 @@ class Pavement(Fmi2Slave):
         return contact
 
     def publish(self, t, contact):
-        for name, values in zip(("zc", "vzc", "w"), contact):
-            self.write(name, values)
+        self.write_outputs(*contact)        # zc, vzc, w
 
     def get_model_state(self):
         return self.model.get_state()

@@ -114,17 +114,8 @@ class Vehicle(Fmi2Slave):
 
     def publish(self, t, force):
         m = self.model
-        self.write("Ft", force)
         x, y, vx = m.contact_positions(t)
-        self.write("xt", x)
-        self.write("yt", y)
-        self.write("vxt", vx)
-        self.write("ab", m.body_acceleration())
-        z = m.state.z
-        self.write("zb", z[0])
-        self.write("theta", z[1])
-        self.write("phi", z[2])
-        self.write("zt", z[3:])
+        self.write_outputs(force, x, y, vx, (m.body_acceleration(),), m.state.z)
 
     def get_model_state(self):
         return self.model.state.get_state()
