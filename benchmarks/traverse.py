@@ -19,6 +19,7 @@ timed test; on a shared machine they are noisy (load average printed).
 
     python benchmarks/traverse.py [--modes 1823x73 | --find-modes] [--dt 2e-3]
                                   [--margin 1.0] [--set NAME=VALUE ...] [--skip-cosim]
+                                  [--repeat N]
 """
 import argparse
 import json
@@ -81,6 +82,8 @@ def main(argv=None):
     ap.add_argument("--margin", type=float, default=1.0)
     ap.add_argument("--set", action="append", default=[])
     ap.add_argument("--skip-cosim", action="store_true")
+    ap.add_argument("--repeat", type=int, default=1,
+                    help="run the pair this many times, alternating (default 1)")
     ap.add_argument("--extrapolation", type=int, choices=[0, 1, 2],
                     help="co-simulation input extrapolation (default: run_cosim's, 0)")
     ap.add_argument("--child")
@@ -121,9 +124,13 @@ def main(argv=None):
           f"dt = {cfg.simulation.dt:g} s ({steps} steps), fast_kernel "
           f"{cfg.pavement.fast_kernel}, {threads} kernel thread(s)")
     ensure_fmus()
-    results = [run_child("reference", overrides)]
-    if not args.skip_cosim:
-        results.append(run_child("cosim", overrides, args.extrapolation))
+    # the two solvers alternate, so that a change of the machine's load
+    # falls on both alike; the ratio is taken pair by pair
+    results = []
+    for _ in range(args.repeat):
+        results.append(run_child("reference", overrides))
+        if not args.skip_cosim:
+            results.append(run_child("cosim", overrides, args.extrapolation))
     print("\n| solver | wall (s) | ms/step | peak RSS (MB) | base RSS (MB) | MA1 (m/s^2) "
           "| MZr (mm) |")
     print("|---|---|---|---|---|---|---|")
@@ -132,9 +139,13 @@ def main(argv=None):
                  f"co-simulation (Jacobi, H = dt, extrapolation {args.extrapolation or 0})")
         print(f"| {label} | {r['wall_s']:.1f} | {1e3 * r['wall_s'] / r['steps']:.3f} "
               f"| {r['peak_mb']:.0f} | {r['base_mb']:.0f} | {r['MA1']:.6f} | {r['MZr']:.6f} |")
-    if len(results) == 2:
-        ref, cos = results
-        print(f"\nwall ratio co-simulation / reference: {cos['wall_s'] / ref['wall_s']:.2f}; "
+    if not args.skip_cosim:
+        refs, cosims = results[0::2], results[1::2]
+        ratios = [c["wall_s"] / r["wall_s"] for r, c in zip(refs, cosims)]
+        best = min(c["wall_s"] for c in cosims) / min(r["wall_s"] for r in refs)
+        ref, cos = refs[0], cosims[0]
+        print(f"\nwall ratio co-simulation / reference, pair by pair: "
+              f"{', '.join(f'{x:.2f}' for x in ratios)}; best against best: {best:.2f}; "
               f"relative difference MA1 {abs(cos['MA1'] / ref['MA1'] - 1):.1e}, "
               f"MZr {abs(cos['MZr'] / ref['MZr'] - 1):.1e}")
     print(f"load average after: {os.getloadavg()[0]:.2f}")

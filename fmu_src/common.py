@@ -222,7 +222,8 @@ class ModelSlave(Fmi2Slave):
         """The inputs, shape (len(inputs), 4); a non-finite one raises,
         ``when`` (if given) opening the message."""
         u = self._input_values.reshape(len(self.inputs), TIRES).copy()
-        if not np.isfinite(u).all():
+        # the sum first: one reduction (as in _check_finite)
+        if not math.isfinite(np.add.reduce(self._input_values)) and not np.isfinite(u).all():
             i, j = np.argwhere(~np.isfinite(u))[0]
             name = self.inputs[i].names[j]
             raise SimulationError(_when(when, f"input {name} = {float(u[i, j])!r} is not finite"))

@@ -12,6 +12,7 @@ each algorithm sets, per input, its best estimate of the source output at
 t_{n+1}: extrapolated (Jacobi), freshly computed (Gauss-Seidel, for slaves
 already stepped), or iterated to a fixed point (iterative).
 """
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -61,8 +62,7 @@ class Extrapolator:
         self.history = []
 
     def push(self, values):
-        self.history.insert(0, np.array(values, dtype=float))
-        del self.history[self.order + 1:]
+        self.history = [np.array(values, dtype=float)] + self.history[:self.order]
 
     def predict(self):
         """Estimate at the next communication point; lower order while the
@@ -156,7 +156,8 @@ class Algorithm:
     def _read(self, name):
         names = self.read_of[name]
         values = np.asarray(self.slaves[name].get_outputs(names), dtype=float)
-        if not np.isfinite(values).all():
+        # one reduction first; the element test only when the sum is not finite
+        if not math.isfinite(np.add.reduce(values)) and not np.isfinite(values).all():
             bad = names[int(np.flatnonzero(~np.isfinite(values))[0])]
             raise SimulationError(f"{name}: output {bad} is not finite", None)
         self.latest[name] = OutputValues(names, values, self._read_index[name])
