@@ -92,11 +92,15 @@ def time_kernel(run, seconds):
     """Best wall time (s) of the fused pass alone: the kernel called again
     with the arguments of one step (no Python around it)."""
     fast = run.pav.fast
-    name = "exponential_pass" if run.pav.exponential else "zhai_pass"
-    kernel, calls = getattr(fast, name), []
-    setattr(fast, name, lambda *a: calls.append(a))
+    # a step between steps has its accept pending: passes[True]
+    index = 1 if run.pav.exponential else 0
+    saved, calls = fast.passes, []
+    kernel = saved[True][index]
+    spy = list(saved[True])
+    spy[index] = lambda *a: calls.append(a)
+    fast.passes = {**saved, True: tuple(spy)}
     run.step()
-    setattr(fast, name, kernel)
+    fast.passes = saved
     if fast.threads > 1:
         kernels.numba.set_num_threads(fast.threads)
     kernel(*calls[0])

@@ -13,16 +13,19 @@ calls, each a few passes over the (NM, NN) arrays::
 :class:`FusedModes` does the same in **one pass over the modes per step**.
 The pass runs when the contact is asked for (then the positions at t_{n+1}
 are known and the sines at them do not depend on the force) and carries the
-accept of the *previous* step with it: at the end of a pass each mode stores
-its restoring force S (everything but the load), and the next pass forms
-U''_n = (R_n + S) / M first, rebuilding the modal load
-R_n = sum_s F_s sin(a_m x_s) sin(b_n y_s) from its separable factors. The
-state is interleaved by rows, Y[m, slot, n] (U, U', S, U''_{n-1} or f_{n-1},
-X1, X2), and the coefficients K1..K3, A1..A3 are recomputed per mode from
-row and column factors, so a step reads and writes six values per mode and
-nothing else (the exponential pass also reads five propagator
-coefficients). Reading the state between steps (``Pavement.state``,
-``get_state``) first completes the pending accept with a light pass over S
+accept of the *previous* step with it: each mode first forms
+U''_n = (R_n + S_n) / M, S_n its restoring force (everything of eq. 15 but
+inertia and load) computed from its state U, U', X1, X2 at t_n, and the
+modal load R_n = sum_s F_s sin(a_m x_s) sin(b_n y_s) rebuilt from its
+separable factors. The state is interleaved by rows, Y[m, slot, n] (U, U',
+S, U''_{n-1} or f_{n-1}, X1, X2; the slot S holds U''_n (f_n) only when an
+accept was completed apart, see below), and the coefficients K1..K3,
+A1..A3 are recomputed per mode from row and column factors, so a step
+reads and writes five values per mode and nothing else (the exponential
+pass also reads five propagator coefficients): recomputing S costs a few
+flops, storing it for the next pass 16 bytes of memory traffic a mode.
+Reading the state between steps (``Pavement.state``, ``get_state``) first
+completes the pending accept into the slot S with a light pass
 (:meth:`FusedModes.sync`).
 
 **The physics is written once.** The kernels compile the per-mode laws of
@@ -191,33 +194,32 @@ if numba is not None:
                 out[4 + s] += tv * syc[s, n]
 
 
-def _build(fingerprint, parallel):
-    """The three kernels, serial or parallel; the closure over (fingerprint,
-    parallel) is part of numba's cache key.
-
-    The state of a mode is interleaved by rows, Y[m, slot, n] (one stream
-    per row; LLVM vectorizes the loop over n without runtime alias checks
-    between a dozen arrays), the coefficients come from modal_coefficients
-    per mode (no coefficient arrays to stream). The elastic case and the
-    first step are flags in the arithmetic (keep = 1, gain = 0; hold = 0),
-    not branches in the loop.
+def _build_passes(fingerprint, parallel, pending):
+    """The Zhai and exponential passes, serial or parallel, for a pending
+    accept (U''_n from the state and the load) or a completed one (U''_n
+    read from the slot S). ``pending`` is a constant of the closure, so each
+    variant compiles without the branch in its loop (a branch there, even on
+    a loop constant, kept LLVM from vectorizing: 228 against 264 M
+    mode-steps/s); the closure is part of numba's cache key.
     """
     prange = numba.prange
 
     @numba.njit(cache=True, parallel=parallel)
-    def zhai_pass(Y, rowf, colf, const, fsx, sy, step, sxc, first, nx, syc, tire_x, rows,
-                  T, out):
+    def zhai_pass(Y, rowf, colf, const, fsx, sy, step, sxc, first, nx, syc, tire_x, rows, T,
+                  out):
         """One step of Zhai's method for every mode, the pending accept first.
 
-        Y[:, S_] holds the restoring force at t_n (scale = 1/M, fsx = F_s sx_s
-        at t_n) or U''_n itself (scale = 1, fsx = 0); step = (C, scale,
-        dt, cu, cup, cv, cvp, keep1, gain1, keep2, gain2). On return U, U', X
-        are at t_{n+1}, S holds the restoring force at t_{n+1}, H U''_n, and
-        out the deflection (0:4) and its rate (4:8) at the tires (shapes sxc,
-        syc; nx distinct abscissae, tires first[k], tire s at tire_x[s]);
-        nx = 0: no contact.
+        pending: U''_n = (R_n + restoring force of the state) / M (scale =
+        1/M, fsx = F_s sx_s at t_n), the restoring force recomputed from U,
+        U', X1, X2 as they are; else Y[:, S_] holds U''_n (sync). step = (C,
+        scale, dt, cu, cup, cv, cvp, keep1, gain1, keep2, gain2). On return
+        U, U', X are at t_{n+1}, H holds U''_n (S is not touched: the next
+        pass recomputes the restoring force, which is cheaper than streaming
+        it), and out the deflection (0:4) and its rate (4:8) at the tires
+        (shapes sxc, syc; nx distinct abscissae, tires first[k], tire s at
+        tire_x[s]); nx = 0: no contact.
         """
-        _key = len(fingerprint) + int(parallel)    # noqa: F841 (in the cache key)
+        _key = len(fingerprint) + int(parallel) + int(pending)    # noqa: F841
         NM, _, NN = Y.shape
         nblocks = T.shape[0]
         c = _constants(const)
@@ -237,18 +239,22 @@ def _build(fingerprint, parallel):
                     for n in range(NN):
                         K1, K2, K3, A1, A2, A3 = _coefficients(a2, colf[0, n], s3x,
                                                                colf[1, n], c)
-                        a = _acceleration(_load(f0, f1, f2, f3, sy, n), y[2, n], scale)
                         u = y[0, n]
                         v = y[1, n]
+                        x1 = y[4, n]
+                        x2 = y[5, n]
+                        if pending:
+                            a = _acceleration(_load(f0, f1, f2, f3, sy, n),
+                                              _restoring(u, v, x1 + x2, damping, K1, K2, K3),
+                                              scale)
+                        else:
+                            a = y[2, n]
                         ap = y[3, n]
                         g = _cubic(u, A1, A2, A3)
-                        x1 = y[4, n] * keep1 + gain1 * g
-                        x2 = y[5, n] * keep2 + gain2 * g
-                        u1 = u + ((v * dt + cu * a) - cup * ap)
-                        v1 = v + (cv * a - cvp * ap)
-                        y[0, n] = u1
-                        y[1, n] = v1
-                        y[2, n] = _restoring(u1, v1, x1 + x2, damping, K1, K2, K3)
+                        x1 = x1 * keep1 + gain1 * g
+                        x2 = x2 * keep2 + gain2 * g
+                        y[0, n] = u + ((v * dt + cu * a) - cup * ap)
+                        y[1, n] = v + (cv * a - cvp * ap)
                         y[3, n] = a
                         y[4, n] = x1
                         y[5, n] = x2
@@ -260,16 +266,16 @@ def _build(fingerprint, parallel):
                          rows, T, out):
         """One exponential (ETD2) step for every mode, the pending accept first.
 
-        Y[:, S_] holds the nonlinear force at t_n (fsx = F_s sx_s at t_n) or
-        the explicit force f_n itself (fsx = 0), H f_{n-1}; P[m, :, n] the
+        pending: f_n = R_n + the nonlinear force of the state (fsx = F_s sx_s
+        at t_n), recomputed from U, X1, X2 as they are; else Y[:, S_] holds
+        the explicit force f_n itself (sync); H holds f_{n-1}; P[m, :, n] the
         propagator's rows 0, 1, 2, 3, 7 (4, 5, 6 follow from 0, 1:
         propagator_velocity_row); step = (hold, E1, W01, W11, E2, W02, W12,
         1/M, C/M), hold = 0 on the first step (force held), else 1, and
         X <- E X + W0 G(U_n) + W1 G(U_{n+1}) (Pavement._relaxation_coefficients).
-        On return S holds the nonlinear force at t_{n+1} and H f_n; out as
-        zhai_pass.
+        On return H holds f_n (S is not touched); out as zhai_pass.
         """
-        _key = len(fingerprint) + int(parallel)    # noqa: F841 (in the cache key)
+        _key = len(fingerprint) + int(parallel) + int(pending)    # noqa: F841
         NM, _, NN = Y.shape
         nblocks = T.shape[0]
         c = _constants(const)
@@ -290,45 +296,52 @@ def _build(fingerprint, parallel):
                     for n in range(NN):
                         K1, K2, K3, A1, A2, A3 = _coefficients(a2, colf[0, n], s3x,
                                                                colf[1, n], c)
-                        f = _load(f0, f1, f2, f3, sy, n) + y[2, n]
-                        df = (f - y[3, n]) * hold
                         u = y[0, n]
+                        x1 = y[4, n]
+                        x2 = y[5, n]
+                        if pending:
+                            f = _load(f0, f1, f2, f3, sy, n) + _nonlinear(u, x1 + x2, K2, K3)
+                        else:
+                            f = y[2, n]
+                        df = (f - y[3, n]) * hold
                         g0 = _cubic(u, A1, A2, A3)
                         p0, p1 = p[0, n], p[1, n]
                         p4, p5, p6 = _velocity_row(p0, p1, K1, inverse_mass, damping_rate)
                         u1, v1 = _exponential_update(u, y[1, n], f, df, p0, p1, p[2, n],
                                                      p[3, n], p4, p5, p6, p[4, n])
                         g1 = _cubic(u1, A1, A2, A3)
-                        x1 = y[4, n] * e1 + (w01 * g0 + w11 * g1)
-                        x2 = y[5, n] * e2 + (w02 * g0 + w12 * g1)
+                        x1 = x1 * e1 + (w01 * g0 + w11 * g1)
+                        x2 = x2 * e2 + (w02 * g0 + w12 * g1)
                         y[0, n] = u1
                         y[1, n] = v1
-                        y[2, n] = _nonlinear(u1, x1 + x2, K2, K3)
                         y[3, n] = f
                         y[4, n] = x1
                         y[5, n] = x2
                 _add_contact(acc, Y, sxc, first, nx, m0, count)
         _reduce(T, syc, tire_x, nx, out)
 
-    @numba.njit(cache=True, parallel=parallel)
-    def complete_accept(Y, fsx, sy, scale, rows, nblocks):
-        """Y[:, S_] <- (R + S) * scale: the pending accept alone (Zhai:
-        scale = 1/M gives U''; exponential: scale = 1 gives f)."""
-        _key = len(fingerprint) + int(parallel)    # noqa: F841 (in the cache key)
-        NM, _, NN = Y.shape
-        for b in prange(nblocks):
-            for m in range(b * rows, min(NM, (b + 1) * rows)):
-                f0, f1, f2, f3 = fsx[0, m], fsx[1, m], fsx[2, m], fsx[3, m]
-                y = Y[m]
-                for n in range(NN):
-                    y[2, n] = _acceleration(_load(f0, f1, f2, f3, sy, n), y[2, n], scale)
+    return zhai_pass, exponential_pass
+
+
+def _build(fingerprint, parallel):
+    """The three kernels, serial or parallel; the closure over (fingerprint,
+    parallel) is part of numba's cache key.
+
+    The state of a mode is interleaved by rows, Y[m, slot, n] (one stream
+    per row; LLVM vectorizes the loop over n without runtime alias checks
+    between a dozen arrays), the coefficients come from modal_coefficients
+    per mode (no coefficient arrays to stream). The elastic case and the
+    first step are flags in the arithmetic (keep = 1, gain = 0; hold = 0),
+    not branches in the loop.
+    """
+    prange = numba.prange
 
     @numba.njit(cache=True, parallel=parallel)
-    def exponential_acceleration(Y, fsx, sy, rowf, colf, const, mass, damping, rows, nblocks,
-                                 out):
-        """Complete a pending accept (Y[:, S_] <- R + S, fsx = F_s sx_s; fsx = 0:
-        none pending) and out <- (f - C U' - K1 U) / M (ExponentialState.a),
-        in one pass."""
+    def complete_accept(Y, rowf, colf, const, exponential, damping, fsx, sy, scale, rows,
+                        nblocks):
+        """The pending accept alone: Y[:, S_] <- (R + S) * scale, S the
+        restoring force of the state (Zhai, scale = 1/M: U''), or its
+        nonlinear force (exponential, scale = 1: f)."""
         _key = len(fingerprint) + int(parallel)    # noqa: F841 (in the cache key)
         NM, _, NN = Y.shape
         c = _constants(const)
@@ -338,20 +351,46 @@ def _build(fingerprint, parallel):
                 a2, s3x = rowf[0, m], rowf[1, m]
                 y = Y[m]
                 for n in range(NN):
-                    K1 = _coefficients(a2, colf[0, n], s3x, colf[1, n], c)[0]
-                    f = _acceleration(_load(f0, f1, f2, f3, sy, n), y[2, n], 1.0)
-                    y[2, n] = f
-                    out[m, n] = _oscillator_acceleration(y[0, n], y[1, n], f, mass, damping, K1)
+                    K1, K2, K3, A1, A2, A3 = _coefficients(a2, colf[0, n], s3x, colf[1, n], c)
+                    if exponential:
+                        r = _nonlinear(y[0, n], y[4, n] + y[5, n], K2, K3)
+                    else:
+                        r = _restoring(y[0, n], y[1, n], y[4, n] + y[5, n], damping, K1, K2,
+                                       K3)
+                    y[2, n] = _acceleration(_load(f0, f1, f2, f3, sy, n), r, scale)
 
-    return zhai_pass, exponential_pass, complete_accept, exponential_acceleration
+    @numba.njit(cache=True, parallel=parallel)
+    def exponential_acceleration(Y, fsx, sy, rowf, colf, const, pending, mass, damping, rows,
+                                 nblocks, out):
+        """Complete a pending accept (pending: Y[:, S_] <- f = R + the nonlinear
+        force of the state, fsx = F_s sx_s) and out <- (f - C U' - K1 U) / M
+        (ExponentialState.a), in one pass."""
+        _key = len(fingerprint) + int(parallel)    # noqa: F841 (in the cache key)
+        NM, _, NN = Y.shape
+        c = _constants(const)
+        for b in prange(nblocks):
+            for m in range(b * rows, min(NM, (b + 1) * rows)):
+                f0, f1, f2, f3 = fsx[0, m], fsx[1, m], fsx[2, m], fsx[3, m]
+                a2, s3x = rowf[0, m], rowf[1, m]
+                y = Y[m]
+                for n in range(NN):
+                    K1, K2, K3, A1, A2, A3 = _coefficients(a2, colf[0, n], s3x, colf[1, n], c)
+                    if pending:
+                        y[2, n] = (_load(f0, f1, f2, f3, sy, n)
+                                   + _nonlinear(y[0, n], y[4, n] + y[5, n], K2, K3))
+                    out[m, n] = _oscillator_acceleration(y[0, n], y[1, n], y[2, n], mass,
+                                                         damping, K1)
+
+    passes = {pending: _build_passes(fingerprint, parallel, pending) for pending in (True, False)}
+    return passes, complete_accept, exponential_acceleration
 
 
 _KERNELS = {}
 
 
 def kernels(parallel):
-    """(zhai_pass, exponential_pass, complete_accept, exponential_acceleration),
-    built once per process."""
+    """({pending: (zhai_pass, exponential_pass)}, complete_accept,
+    exponential_acceleration), built once per process (compiled on first use)."""
     parallel = bool(parallel)
     if parallel not in _KERNELS:
         _KERNELS[parallel] = _build(laws_fingerprint(), parallel)
@@ -364,10 +403,9 @@ class FusedModes:
 
     The state is the numpy path's (``pavement._state``, ``pavement._internal``)
     with its arrays made views of one interleaved array Y (NM, 6, NN) the
-    kernels update in place; between a contact and the next accept the
-    acceleration (exponential: explicit force) slot holds the restoring
-    (nonlinear) force instead, and :meth:`sync` completes it when the state
-    is read.
+    kernels update in place; while an accept is pending (after it until the
+    next pass) the acceleration (exponential: explicit force) slot is stale,
+    and :meth:`sync` completes it when the state is read.
 
     Parameters
     ----------
@@ -382,8 +420,8 @@ class FusedModes:
         self.rows = -(-rows // ROWS) * ROWS
         self.nblocks = -(-NM // self.rows)
         self.threads = resolve_threads(p.threads, NM * NN)
-        (self.zhai_pass, self.exponential_pass, self.complete_accept,
-         self.exponential_acceleration) = kernels(self.threads > 1)
+        self.passes, self.complete_accept, self.exponential_acceleration = \
+            kernels(self.threads > 1)
         self.Y = np.zeros((NM, SLOTS, NN))
         self._T = np.zeros((self.nblocks, 8, NN))
         self._out = np.zeros(8)
@@ -458,26 +496,14 @@ class FusedModes:
         st = pav._state
         if not self._predicted:
             # an accept without a predict (the numpy path shifts the history
-            # and recomputes the acceleration at the same state): exactly so
+            # and recomputes the acceleration at the same state): exactly so,
+            # the pending accept below recomputing it from the state
             self.sync()
             self.Y[:, H_, :] = self.Y[:, S_, :]
-            self.Y[:, S_, :] = self._restoring()
         sx, sy = pav.mode_shapes(x, y)
         self._load = (np.asarray(force, dtype=float)[:, None] * sx, sy)
         self._predicted = False
         st.steps += 1
-
-    def _restoring(self):
-        """The restoring (exponential: nonlinear) force of the current state, numpy."""
-        pav = self.pav
-        st = pav._state
-        hereditary = pav.hereditary_force(pav._internal)
-        if pav.exponential:
-            return _model.nonlinear_force(st.z, hereditary, pav.modal_stiffness2,
-                                          pav.modal_stiffness3)
-        return _model.restoring_force(st.z, st.v, hereditary, pav.modal_damping,
-                                      pav.modal_stiffness, pav.modal_stiffness2,
-                                      pav.modal_stiffness3)
 
     def _scale(self):
         """What multiplies R + S to complete an accept: 1/M (Zhai), 1 (exponential)."""
@@ -497,7 +523,8 @@ class FusedModes:
         pav = self.pav
         st = pav._state
         dt, self._dt = self._dt, None
-        if self._load is None:             # the accept is complete: S holds U'' (or f)
+        pending = self._load is not None
+        if not pending:                    # the accept is complete: S holds U'' (or f)
             fsx, sy, scale = self._zero_x, self._zero_y, 1.0
         else:
             (fsx, sy), scale = self._load, self._scale()
@@ -510,6 +537,7 @@ class FusedModes:
             numba.set_num_threads(self.threads)
         first = st.steps == 0
         common = (self.Y, pav.row_factors, pav.col_factors, self._constants)
+        zhai_pass, exponential_pass = self.passes[pending]
         if pav.exponential:
             E, W0, W1 = (np.ravel(c) for c in pav._relaxation_coefficients(dt)) if visco else \
                 (np.ones(2), np.zeros(2), np.zeros(2))
@@ -517,8 +545,8 @@ class FusedModes:
             inverse_mass = 1.0 / st.mass
             step = np.array([0.0 if first else 1.0, E[0], W0[0], W1[0], E[1], W0[1], W1[1],
                              inverse_mass, st.damping * inverse_mass])
-            self.exponential_pass(*common, self._propagator_rows(dt), fsx, sy, step, *contact,
-                                  self.rows, self._T, self._out)
+            exponential_pass(*common, self._propagator_rows(dt), fsx, sy, step, *contact,
+                             self.rows, self._T, self._out)
         else:
             keep, gain = (np.ravel(c) for c in pav._rk4_coefficients(dt)) if visco else \
                 (np.ones(2), np.zeros(2))
@@ -528,7 +556,7 @@ class FusedModes:
             dt2 = dt * dt
             step = np.array([pav.modal_damping, scale, dt, (0.5 + psi) * dt2, psi * dt2,
                              (1.0 + phi) * dt, phi * dt, k1, g1, k2, g2])
-            self.zhai_pass(*common, fsx, sy, step, *contact, self.rows, self._T, self._out)
+            zhai_pass(*common, fsx, sy, step, *contact, self.rows, self._T, self._out)
         self._load = None
         self._predicted = True
 
@@ -542,13 +570,14 @@ class FusedModes:
             st = pav._state
             return integrators.oscillator_acceleration(st.z, st.v, st.f_prev, st.mass,
                                                        st.damping, st.stiffness)
-        fsx, sy = self._load if self._load is not None else (self._zero_x, self._zero_y)
+        pending = self._load is not None
+        fsx, sy = self._load if pending else (self._zero_x, self._zero_y)
         self._load = None
         out = np.empty((pav.params.NM, pav.params.NN))
         if self.threads > 1:
             numba.set_num_threads(self.threads)
         self.exponential_acceleration(self.Y, fsx, sy, pav.row_factors, pav.col_factors,
-                                      self._constants, float(pav.modal_mass),
+                                      self._constants, pending, float(pav.modal_mass),
                                       float(pav.modal_damping), self.rows, self.nblocks, out)
         return out
 
@@ -562,7 +591,10 @@ class FusedModes:
             fsx, sy = self._load
             if self.threads > 1:
                 numba.set_num_threads(self.threads)
-            self.complete_accept(self.Y, fsx, sy, self._scale(), self.rows, self.nblocks)
+            pav = self.pav
+            self.complete_accept(self.Y, pav.row_factors, pav.col_factors, self._constants,
+                                 pav.exponential, float(pav.modal_damping), fsx, sy,
+                                 self._scale(), self.rows, self.nblocks)
             self._load = None
 
     def state(self):
