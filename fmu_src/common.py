@@ -252,7 +252,8 @@ class ModelSlave(Fmi2Slave):
     def state_is_finite(self):
         """Whether the model's state is finite beyond what the outputs show;
         a slave whose outputs already cover its whole state overrides it."""
-        return bool(np.isfinite(self.model.state.a).all())
+        a = self.model.state.a
+        return math.isfinite(np.add.reduce(a)) or bool(np.isfinite(a).all())
 
     @property
     def time(self):

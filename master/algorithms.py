@@ -52,6 +52,10 @@ class StepReport:
     mismatch: float = 0.0          #: largest scaled input/output disagreement left
 
 
+#: the report of every explicit (not iterated) step
+EXPLICIT_STEP = StepReport()
+
+
 class Extrapolator:
     """History of a vector of exchanged values at communication points."""
 
@@ -254,7 +258,7 @@ class JacobiAlgorithm(Algorithm):
         for name in self.slaves:
             self._read(name)
         self._finish()
-        return StepReport()
+        return EXPLICIT_STEP
 
 
 class GaussSeidelAlgorithm(Algorithm):
@@ -277,7 +281,7 @@ class GaussSeidelAlgorithm(Algorithm):
             self.slaves[name].do_step(self.time(n), self.step)
             values[name] = self._read(name)
         self._finish()
-        return StepReport()
+        return EXPLICIT_STEP
 
 
 class IterativeAlgorithm(Algorithm):
