@@ -24,6 +24,8 @@ def main(argv=None):
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores; "
           f"{cfg.pavement.NM} x {cfg.pavement.NN} modes, dt = {cfg.simulation.dt:g} s, "
           f"{args.duration:g} s simulated (+ {cfg.simulation.preroll:g} s vehicle pre-roll)")
+    # untimed: the first use of the kernels may compile them (clean checkout)
+    run_reference(load_config(overrides=args.set + ["duration=0.05", "run_in=0"]))
     _, ref = run_reference(cfg)
     print("| run | wall (s) | ratio to reference | MA1 | MZr |")
     print("|---|---|---|---|---|")

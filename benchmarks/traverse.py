@@ -124,6 +124,12 @@ def main(argv=None):
           f"dt = {cfg.simulation.dt:g} s ({steps} steps), fast_kernel "
           f"{cfg.pavement.fast_kernel}, {threads} kernel thread(s)")
     ensure_fmus()
+    # a short untimed run of each first: from a clean checkout the first
+    # process to use the kernels compiles them into numba's cache
+    warm = [o for o in overrides if not o.startswith("duration=")] + ["duration=0.05", "run_in=0"]
+    run_child("reference", warm)
+    if not args.skip_cosim:
+        run_child("cosim", warm, args.extrapolation)
     # the two solvers alternate, so that a change of the machine's load
     # falls on both alike; the ratio is taken pair by pair
     results = []
