@@ -72,20 +72,26 @@ class Run:
         self.out.append(np.concatenate([w, vzc]))
 
 
-def time_run(run, seconds):
-    """Best wall time of one step (s) over three repeats of ~seconds/3 each."""
-    run.step()                                  # compile / warm up
+def best_time(call, seconds):
+    """Best wall time (s) of ``call()`` over three repeats of ~seconds/3 each,
+    after one untimed call (compile, warm up) and one to size the repeats."""
+    call()
     t0 = time.perf_counter()
-    run.step()
+    call()
     per = max(time.perf_counter() - t0, 1e-6)
-    steps = max(3, int(seconds / 3 / per))
+    repeats = max(3, int(seconds / 3 / per))
     best = np.inf
     for _ in range(3):
         t0 = time.perf_counter()
-        for _ in range(steps):
-            run.step()
-        best = min(best, (time.perf_counter() - t0) / steps)
+        for _ in range(repeats):
+            call()
+        best = min(best, (time.perf_counter() - t0) / repeats)
     return best
+
+
+def time_run(run, seconds):
+    """Best wall time of one step (s)."""
+    return best_time(run.step, seconds)
 
 
 def time_kernel(run, seconds):
@@ -103,18 +109,7 @@ def time_kernel(run, seconds):
     fast.passes = saved
     if fast.threads > 1:
         kernels.numba.set_num_threads(fast.threads)
-    kernel(*calls[0])
-    t0 = time.perf_counter()
-    kernel(*calls[0])
-    per = max(time.perf_counter() - t0, 1e-6)
-    repeats = max(3, int(seconds / 3 / per))
-    best = np.inf
-    for _ in range(3):
-        t0 = time.perf_counter()
-        for _ in range(repeats):
-            kernel(*calls[0])
-        best = min(best, (time.perf_counter() - t0) / repeats)
-    return best
+    return best_time(lambda: kernel(*calls[0]), seconds)
 
 
 def main(argv=None):
