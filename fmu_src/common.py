@@ -83,9 +83,8 @@ class StepParams:
 TIRE_NAMES = ("front-left", "rear-left", "front-right", "rear-right")
 
 
-@functools.lru_cache(maxsize=None)
 def tire_names(name):
-    """name1..name4, one per tire (cached: asked for at every step)."""
+    """name1..name4, one per tire."""
     return tuple(f"{name}{i}" for i in range(1, TIRES + 1))
 
 
@@ -181,6 +180,8 @@ class ModelSlave(Fmi2Slave):
                 position += 1
         self._output_refs = {var.value_reference for var in self.vars.values()
                              if var.causality == Fmi2Causality.output}
+        self._input_position = {vr: i for vr, i in self._signal_position.items()
+                                if i < self._input_count}
         self._get_index = {}                # tuple of value references -> index array
         self._set_index = {}
 
@@ -234,20 +235,13 @@ class ModelSlave(Fmi2Slave):
         # a NaN or inf output makes the sum non-finite (the sum of finite
         # outputs overflowing is sorted out by the element test)
         if not math.isfinite(np.add.reduce(values)) and not np.isfinite(values).all():
-            name = [n for sig in self.outputs for n in sig.names][
-                int(np.flatnonzero(~np.isfinite(values))[0])]
-            raise SimulationError(_when(when, f"output {name} = {self.output(name)!r} is not "
+            i = int(np.flatnonzero(~np.isfinite(values))[0])
+            name = [n for sig in self.outputs for n in sig.names][i]
+            raise SimulationError(_when(when, f"output {name} = {float(values[i])!r} is not "
                                               "finite (the model diverged)"))
         if not self.state_is_finite():
             raise SimulationError(_when(when, "the model state is not finite (the model "
                                               "diverged)"))
-
-    def output(self, name):
-        """The current value of the output (or input) variable ``name``."""
-        return self.vars[self._value_reference(name)].getter()
-
-    def _value_reference(self, name):
-        return next(vr for vr, var in self.vars.items() if var.name == name)
 
     def state_is_finite(self):
         """Whether the model's state is finite beyond what the outputs show;
@@ -316,10 +310,6 @@ class ModelSlave(Fmi2Slave):
         if unknown:
             message = f"{call}: no variable has the value reference {unknown[0]}"
             self._raise_to_host(SimulationError(message), message)
-
-    @functools.cached_property
-    def _input_position(self):
-        return {vr: i for vr, i in self._signal_position.items() if i < self._input_count}
 
     @staticmethod
     def _signal_index(cache, vrs, positions):
