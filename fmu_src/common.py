@@ -112,6 +112,41 @@ def _when(when, message):
     return message if when is None else f"{when}: {message}"
 
 
+class _RefusalChannel(ctypes.Structure):
+    """The FMU loader's refusal channel (fmu_src/native/fmu_loader.c)."""
+    _fields_ = [("refuse", ctypes.CFUNCTYPE(None, ctypes.c_char_p)),
+                ("take", ctypes.c_void_p)]
+
+
+#: the process's refusal channel, agreed on by the first FMU loader to start
+_channel = None
+
+
+def refusal_channel(address):
+    """Called by each FMU loader as it starts, with the address of its own
+    channel; returns the address every loader of the process uses (the first
+    one offered), so that a refusal reaches whichever loader made the call."""
+    global _channel
+    if _channel is None:
+        _channel = ctypes.cast(address, ctypes.POINTER(_RefusalChannel)).contents
+        _channel.address = address
+    return _channel.address
+
+
+def refuse(message):
+    """Refuse the FMI call in progress: it returns fmi2Error and ``message``
+    is logged at fmi2Error. The caller returns normally afterwards, having
+    changed nothing (the instance stays exactly as it was).
+
+    Without the loader (the slave run by pythonfmu's binary alone) there is
+    no fmi2Error to be had: the refusal raises, which pythonfmu returns as
+    fmi2Fatal with the message in the log.
+    """
+    if _channel is None:
+        raise SimulationError(message)
+    _channel.refuse(message.encode("utf-8", "replace"))
+
+
 def describe_error(exc):
     """The project's errors carry a complete message; others get their type too."""
     return str(exc) if isinstance(exc, VrcosimError) else f"{type(exc).__name__}: {exc}"

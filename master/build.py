@@ -6,10 +6,22 @@ without this repository. The modelDescription extras pythonfmu 0.7.0 does not
 write (units and UnitDefinitions, output dependencies, InitialUnknowns) come
 from the slaves' to_xml (fmu_src/common.py); every build is checked with
 fmpy's validator.
+
+The FMU's linux64 binary is the project's loader (fmu_src/native/fmu_loader.c,
+compiled here with the system's C compiler against this Python's headers);
+pythonfmu's binary goes beside it as <model>.pythonfmu.so. The loader starts
+the Python recorded in resources/vrcosim-python.cfg (this interpreter, which
+is what "the environment the FMU was built with" means) unless
+VRCOSIM_FMU_PYTHON names another, so the FMU loads in a C/C++ host with
+nothing preloaded (docs/TOOLCHAINS.md, section "C and C++ hosts").
 """
+import os
 import shutil
+import subprocess
 import sys
+import sysconfig
 import tempfile
+import zipfile
 from pathlib import Path
 
 from vrcommon.errors import VrcosimError
@@ -22,6 +34,16 @@ FMUS = {"Vehicle": ("vehicle_slave.py", "vehicle_fmu"),
 #: the part of fmu_src an FMU needs besides its script
 ADAPTER_FILES = ("__init__.py", "common.py")
 _IGNORE = shutil.ignore_patterns("__pycache__", "*.pyc")
+NATIVE = ROOT / "fmu_src" / "native"
+LOADER_SOURCE = NATIVE / "fmu_loader.c"
+#: run by the build and, for VRCOSIM_FMU_PYTHON, by the loader
+QUERY_SCRIPT = NATIVE / "python_query.py"
+ENVIRONMENT_FILE = "vrcosim-python.cfg"
+#: what an FMU's Python must import (pythonfmu's own Python files travel in
+#: the FMU's resources; numba is optional: the pavement falls back to numpy)
+REQUIRED_MODULES = ("numpy", "scipy")
+#: environment variable naming the Python executable an FMU runs instead
+PYTHON_OVERRIDE = "VRCOSIM_FMU_PYTHON"
 
 
 def _stage(stage, script, package):
@@ -37,8 +59,77 @@ def _stage(stage, script, package):
     return stage / "script" / script, [lib / "fmu_src", lib / "vrcommon", lib / package]
 
 
+def python_environment(executable=None):
+    """(major.minor, shared libpython or "", full version) of ``executable``
+    (default: this interpreter), as the FMU's loader asks it."""
+    executable = executable or sys.executable
+    try:
+        out = subprocess.run([executable, "-I", str(QUERY_SCRIPT)], capture_output=True,
+                             text=True, check=True, timeout=60).stdout.splitlines()
+        version, libpython, full = (out + ["", "", ""])[:3]
+    except (OSError, subprocess.SubprocessError) as exc:
+        raise VrcosimError(f"cannot ask the Python {executable} for its version: {exc}") from None
+    return version, libpython, full
+
+
+def environment_record(executable=None):
+    """The text of resources/vrcosim-python.cfg: the Python the FMU runs in."""
+    executable = executable or sys.executable
+    version, libpython, full = python_environment(executable)
+    if not libpython:
+        raise VrcosimError(f"the Python {executable} ({full}) has no shared libpython, so an "
+                           "FMU built with it cannot run in a C/C++ host; build with a Python "
+                           "configured with --enable-shared")
+    return (f"# The Python this FMU runs in, recorded by vrcosim build ({full}).\n"
+            f"# {PYTHON_OVERRIDE}=/path/to/python overrides the executable; it must be\n"
+            f"# Python {version} and import: {' '.join(REQUIRED_MODULES)}.\n"
+            f"executable={executable}\nversion={version}\n"
+            f"requires={' '.join(REQUIRED_MODULES)}\n")
+
+
+def compile_loader(out):
+    """Compile fmu_src/native/fmu_loader.c into the shared library ``out``."""
+    compiler = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+    if not compiler:
+        raise VrcosimError("vrcosim build needs a C compiler (cc) for the FMU's loader; "
+                           "install gcc")
+    include = sysconfig.get_paths()["include"]
+    if not (Path(include) / "Python.h").exists():
+        raise VrcosimError(f"vrcosim build needs the Python headers ({include}/Python.h is "
+                           "missing; install python3-dev or the interpreter's dev files)")
+    command = [compiler, "-shared", "-fPIC", "-O2", "-fvisibility=hidden", "-Wall",
+               f"-I{include}", "-o", str(out), str(LOADER_SOURCE), "-ldl", "-lpthread",
+               # never unmapped: the interpreter holds the refusal channel
+               "-Wl,-z,nodelete"]
+    result = subprocess.run(command, capture_output=True, text=True)
+    if result.returncode != 0:
+        raise VrcosimError(f"compiling the FMU's loader failed: {' '.join(command)}\n"
+                           + result.stderr.strip())
+    return Path(out)
+
+
+def _install_loader(fmu, name, loader, record):
+    """Rewrite the FMU archive ``fmu``: pythonfmu's linux64 binary moves to
+    <name>.pythonfmu.so, the loader takes its place, the environment record
+    and the query script go into resources."""
+    binary = f"binaries/linux64/{name}.so"
+    rewritten = fmu.with_name(fmu.name + ".loader")
+    with zipfile.ZipFile(fmu) as src, zipfile.ZipFile(rewritten, "w", zipfile.ZIP_DEFLATED) as dst:
+        for item in src.infolist():
+            data = src.read(item)
+            dst.writestr(binary.replace(".so", ".pythonfmu.so") if item.filename == binary
+                         else item.filename, data)
+        dst.write(loader, binary)
+        dst.writestr(f"resources/{ENVIRONMENT_FILE}", record)
+        dst.write(QUERY_SCRIPT, f"resources/{QUERY_SCRIPT.name}")
+    rewritten.replace(fmu)
+
+
 def build_fmu(name, out_dir=DEFAULT_DIR):
-    """Build one FMU (``name`` in FMUS) into out_dir; returns its path."""
+    """Build one FMU (``name`` in FMUS) into out_dir; returns its path.
+
+    The archive is made in a private temporary file and renamed into place,
+    so a reader never sees a half-written FMU."""
     from fmpy.validation import validate_fmu
     from pythonfmu.builder import FmuBuilder
 
@@ -46,22 +137,39 @@ def build_fmu(name, out_dir=DEFAULT_DIR):
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     dest = out_dir / f"{name}.fmu"
+    record = environment_record()
     saved_path = list(sys.path)
     with tempfile.TemporaryDirectory(prefix=f"vrcosim_{name}_") as tmp:
-        script_file, project = _stage(Path(tmp), script, package)
+        tmp = Path(tmp)
+        stage = tmp / "stage"
+        stage.mkdir()
+        script_file, project = _stage(stage, script, package)
+        loader = compile_loader(tmp / f"{name}.so")
         try:
-            path = FmuBuilder.build_FMU(script_file, dest=dest, project_files=project,
-                                        canGetAndSetFMUstate=True, canSerializeFMUstate=True)
+            built = Path(FmuBuilder.build_FMU(script_file, dest=tmp / f"{name}.fmu",
+                                              project_files=project,
+                                              canGetAndSetFMUstate=True,
+                                              canSerializeFMUstate=True))
         finally:
             # the builder puts the staging folder on sys.path and imports the
             # script from it; an FMU loaded later in this process must import
             # its own copy from its resources folder
             sys.path[:] = saved_path
             sys.modules.pop(script_file.stem, None)
-    problems = validate_fmu(str(path))
-    if problems:
-        raise VrcosimError(f"{path} is not a valid FMU: " + "; ".join(problems))
-    return Path(path)
+        _install_loader(built, name, loader, record)
+        problems = validate_fmu(str(built))
+        if problems:
+            raise VrcosimError(f"{dest} is not a valid FMU: " + "; ".join(problems))
+        # a unique name in out_dir, then an atomic rename over the old FMU
+        fd, partial = tempfile.mkstemp(prefix=f".{name}.", suffix=".fmu.partial", dir=out_dir)
+        os.close(fd)
+        try:
+            shutil.copyfile(built, partial)
+            os.replace(partial, dest)
+        except BaseException:
+            Path(partial).unlink(missing_ok=True)
+            raise
+    return dest
 
 
 def build_fmus(out_dir=DEFAULT_DIR):
@@ -71,7 +179,8 @@ def build_fmus(out_dir=DEFAULT_DIR):
 
 def _sources(name):
     script, package = FMUS[name]
-    files = [ROOT / "fmu_src" / script] + [ROOT / "fmu_src" / f for f in ADAPTER_FILES]
+    files = [ROOT / "fmu_src" / script, LOADER_SOURCE, QUERY_SCRIPT] + \
+        [ROOT / "fmu_src" / f for f in ADAPTER_FILES]
     for folder in ("vrcommon", package):
         files += (ROOT / folder).rglob("*.py")
     return files

@@ -1,0 +1,806 @@
+/* The FMU's own binary (binaries/linux64/<model>.so): it brings in the
+ * Python that the FMU was built with, then hands every FMI call to
+ * pythonfmu's binary (<model>.pythonfmu.so beside it).
+ *
+ * Why it exists (docs/TOOLCHAINS.md, section "C and C++ hosts"):
+ * - pythonfmu 0.7.0's binary leaves the Python C API undefined and does not
+ *   link libpython, so a C/C++ host cannot load it. This loader dlopens the
+ *   recorded interpreter's libpython with RTLD_GLOBAL first.
+ * - pythonfmu starts the interpreter with whatever Python its process finds
+ *   and finalizes it when its library is unloaded; Py_FinalizeEx with the
+ *   project's scipy crashes. pythonfmu starts and finalizes the interpreter
+ *   only when nobody else has started it, so this loader starts it (from the
+ *   environment recorded in resources/vrcosim-python.cfg, or the one named
+ *   by VRCOSIM_FMU_PYTHON) and never finalizes it: the interpreter lives
+ *   until the process exits, like any library the host loaded.
+ * - A missing or broken environment is found here, before pythonfmu runs
+ *   the slave script (on failure pythonfmu finalizes the interpreter under
+ *   the host and throws std::logic_error from a null string), and reported
+ *   through the host's logger with fmi2Instantiate returning NULL.
+ * - pythonfmu returns fmi2Fatal for any Python exception and logs only when
+ *   the host asked for debug logging. The slave refuses an out-of-order call
+ *   (fmu_src/common.py, refuse()) through a process-wide refusal channel of
+ *   this loader; the call then returns fmi2Error with its message. pythonfmu
+ *   always logs to this loader, which forwards errors and warnings always and
+ *   the rest only when the host turned logging on.
+ *
+ * The loader is written against the FMI 2.0 C API as the standard defines
+ * it; its types are declared here so that it needs no header but Python's
+ * (for PyConfig's layout, which is why the FMU is tied to the Python
+ * version it was built with). It calls Python only through function
+ * pointers, so it links nothing but libc and libdl.
+ */
+#define _GNU_SOURCE
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+
+#include <dlfcn.h>
+#include <errno.h>
+#include <limits.h>
+#include <pthread.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+/* -- FMI 2.0 types ------------------------------------------------------- */
+typedef void *fmi2Component;
+typedef void *fmi2ComponentEnvironment;
+typedef void *fmi2FMUstate;
+typedef unsigned int fmi2ValueReference;
+typedef double fmi2Real;
+typedef int fmi2Integer;
+typedef int fmi2Boolean;
+typedef char fmi2Char;
+typedef const fmi2Char *fmi2String;
+typedef char fmi2Byte;
+typedef enum { fmi2OK, fmi2Warning, fmi2Discard, fmi2Error, fmi2Fatal, fmi2Pending } fmi2Status;
+typedef enum { fmi2ModelExchange, fmi2CoSimulation } fmi2Type;
+typedef enum { fmi2DoStepStatus, fmi2PendingStatus, fmi2LastSuccessfulTime, fmi2Terminated }
+    fmi2StatusKind;
+typedef void (*fmi2CallbackLogger)(fmi2ComponentEnvironment, fmi2String, fmi2Status, fmi2String,
+                                   fmi2String, ...);
+typedef struct {
+    fmi2CallbackLogger logger;
+    void *(*allocateMemory)(size_t, size_t);
+    void (*freeMemory)(void *);
+    void (*stepFinished)(fmi2ComponentEnvironment, fmi2Status);
+    fmi2ComponentEnvironment componentEnvironment;
+} fmi2CallbackFunctions;
+
+#define EXPORT __attribute__((visibility("default")))
+#define MESSAGE_MAX 4096
+
+/* -- the refusal channel -------------------------------------------------- */
+/* One per process: the first loader to start registers its channel with the
+ * Python side (fmu_src.common.refusal_channel) and every loader of the
+ * process gets that one back, so a refusal made while any FMU's call is in
+ * progress is seen by the loader that made the call (calls are synchronous
+ * and Python runs in the calling thread). */
+typedef struct {
+    void (*refuse)(const char *message);
+    int (*take)(char *out, size_t size);
+} RefusalChannel;
+
+static __thread char refusal_text[MESSAGE_MAX];
+static __thread int refusal_pending;
+
+static void channel_refuse(const char *message)
+{
+    snprintf(refusal_text, sizeof refusal_text, "%s", message ? message : "refused");
+    refusal_pending = 1;
+}
+
+static int channel_take(char *out, size_t size)
+{
+    if (!refusal_pending)
+        return 0;
+    refusal_pending = 0;
+    snprintf(out, size, "%s", refusal_text);
+    return 1;
+}
+
+static RefusalChannel own_channel = {channel_refuse, channel_take};
+static RefusalChannel *channel = &own_channel;
+
+/* -- Python, through function pointers ------------------------------------ */
+#define PYTHON_API(X)                 \
+    X(Py_IsInitialized)               \
+    X(PyConfig_InitIsolatedConfig)    \
+    X(PyConfig_SetBytesString)        \
+    X(PyConfig_Clear)                 \
+    X(Py_InitializeFromConfig)        \
+    X(PyStatus_Exception)             \
+    X(PyEval_SaveThread)              \
+    X(PyGILState_Ensure)              \
+    X(PyGILState_Release)             \
+    X(PyDict_New)                     \
+    X(PyDict_SetItemString)           \
+    X(PyDict_GetItemString)           \
+    X(PyUnicode_DecodeFSDefault)      \
+    X(PyUnicode_FromString)           \
+    X(PyUnicode_AsUTF8)               \
+    X(PyLong_FromVoidPtr)             \
+    X(PyLong_AsVoidPtr)               \
+    X(PyRun_StringFlags)              \
+    X(PyErr_Clear)                    \
+    X(Py_DecRef)
+
+static struct {
+#define DECLARE(name) __typeof__(name) *name;
+    PYTHON_API(DECLARE)
+#undef DECLARE
+} py;
+
+/* -- this FMU's files ----------------------------------------------------- */
+static pthread_mutex_t start_lock = PTHREAD_MUTEX_INITIALIZER;
+static int python_ready;            /* the interpreter runs and py is filled */
+static char binaries_dir[PATH_MAX]; /* folder of this library */
+static char model_name[256];        /* this library's file name without .so */
+
+static void locate_self(void)
+{
+    Dl_info info;
+    if (binaries_dir[0] || !dladdr((void *)locate_self, &info) || !info.dli_fname)
+        return;
+    char path[PATH_MAX];
+    if (!realpath(info.dli_fname, path))
+        snprintf(path, sizeof path, "%s", info.dli_fname);
+    char *slash = strrchr(path, '/');
+    const char *file = slash ? slash + 1 : path;
+    snprintf(model_name, sizeof model_name, "%s", file);
+    char *dot = strstr(model_name, ".so");
+    if (dot)
+        *dot = '\0';
+    if (slash) {
+        *slash = '\0';
+        snprintf(binaries_dir, sizeof binaries_dir, "%s", path);
+    } else {
+        snprintf(binaries_dir, sizeof binaries_dir, ".");
+    }
+}
+
+/* The folder named by fmuResourceLocation (a file URI), percent-decoded;
+ * without one, resources/ beside binaries/<platform>/. */
+static int resources_path(fmi2String location, char *out, size_t size)
+{
+    if (location && strncmp(location, "file:", 5) == 0) {
+        const char *p = location + 5;
+        if (strncmp(p, "///", 3) == 0)
+            p += 2;
+        else if (strncmp(p, "//localhost/", 12) == 0)
+            p += 11;
+        size_t n = 0;
+        for (; *p && n + 1 < size; ++p) {
+            if (p[0] == '%' && p[1] && p[2]) {
+                char hex[3] = {p[1], p[2], 0};
+                out[n++] = (char)strtol(hex, NULL, 16);
+                p += 2;
+            } else {
+                out[n++] = *p;
+            }
+        }
+        out[n] = '\0';
+        while (n > 1 && out[n - 1] == '/')
+            out[--n] = '\0';
+        return n > 0;
+    }
+    if (!binaries_dir[0])
+        return 0;
+    snprintf(out, size, "%s/../../resources", binaries_dir);
+    return 1;
+}
+
+/* -- messages ------------------------------------------------------------- */
+/* The logger's message is a printf format. A host that expands it (most C
+ * hosts) and one that prints it as it is (fmpy) must both show the text,
+ * so the text itself is the format, with each % doubled. */
+static void host_log(const fmi2CallbackFunctions *host, fmi2String name, fmi2Status status,
+                     fmi2String category, const char *text)
+{
+    char format[2 * MESSAGE_MAX];
+    size_t n = 0;
+    for (const char *p = text; *p && n + 2 < sizeof format; ++p) {
+        format[n++] = *p;
+        if (*p == '%')
+            format[n++] = '%';
+    }
+    format[n] = '\0';
+    host->logger(host->componentEnvironment, name, status, category, format);
+}
+
+typedef struct {
+    const fmi2CallbackFunctions *host;
+    fmi2String instance_name;
+} Reporter;
+
+static void report(const Reporter *to, fmi2Status status, const char *format, ...)
+{
+    char text[MESSAGE_MAX];
+    va_list args;
+    va_start(args, format);
+    vsnprintf(text, sizeof text, format, args);
+    va_end(args);
+    if (to && to->host && to->host->logger)
+        host_log(to->host, to->instance_name, status,
+                 status >= fmi2Error ? "logStatusError" : "logAll", text);
+    else
+        fprintf(stderr, "%s: %s\n", model_name[0] ? model_name : "FMU", text);
+}
+
+/* -- the environment ------------------------------------------------------ */
+typedef struct {
+    char executable[PATH_MAX];
+    char version[32];   /* major.minor the FMU was built with */
+    char requires[512]; /* modules that must import, space-separated */
+    char libpython[PATH_MAX];
+    char found_version[64];
+} Environment;
+
+static void trim(char *s)
+{
+    size_t n = strlen(s);
+    while (n && (s[n - 1] == '\n' || s[n - 1] == '\r' || s[n - 1] == ' '))
+        s[--n] = '\0';
+}
+
+static int read_environment(const char *resources, Environment *env, const Reporter *to)
+{
+    char path[PATH_MAX];
+    snprintf(path, sizeof path, "%s/vrcosim-python.cfg", resources);
+    FILE *f = fopen(path, "r");
+    if (!f) {
+        report(to, fmi2Error, "%s.fmu: cannot read %s (%s): the FMU's record of its Python "
+               "environment is missing; rebuild it with vrcosim build", model_name, path,
+               strerror(errno));
+        return 0;
+    }
+    char line[PATH_MAX + 64];
+    while (fgets(line, sizeof line, f)) {
+        trim(line);
+        char *eq = strchr(line, '=');
+        if (line[0] == '#' || !eq)
+            continue;
+        *eq = '\0';
+        const char *value = eq + 1;
+        if (!strcmp(line, "executable"))
+            snprintf(env->executable, sizeof env->executable, "%s", value);
+        else if (!strcmp(line, "version"))
+            snprintf(env->version, sizeof env->version, "%s", value);
+        else if (!strcmp(line, "requires"))
+            snprintf(env->requires, sizeof env->requires, "%s", value);
+    }
+    fclose(f);
+    const char *chosen = getenv("VRCOSIM_FMU_PYTHON");
+    if (chosen && *chosen)
+        snprintf(env->executable, sizeof env->executable, "%s", chosen);
+    if (!env->executable[0] || !env->version[0]) {
+        report(to, fmi2Error, "%s.fmu: %s names no executable or no version; rebuild the "
+               "FMU with vrcosim build", model_name, path);
+        return 0;
+    }
+    return 1;
+}
+
+/* Ask the chosen interpreter for its version and its libpython: it runs
+ * resources/python_query.py (the same script the build ran). */
+static int query_interpreter(const char *resources, Environment *env, const Reporter *to)
+{
+    char script[PATH_MAX];
+    snprintf(script, sizeof script, "%s/python_query.py", resources);
+    int pipe_fd[2];
+    if (pipe(pipe_fd) != 0) {
+        report(to, fmi2Error, "%s.fmu: pipe: %s", model_name, strerror(errno));
+        return 0;
+    }
+    pid_t pid = fork();
+    if (pid < 0) {
+        report(to, fmi2Error, "%s.fmu: fork: %s", model_name, strerror(errno));
+        close(pipe_fd[0]);
+        close(pipe_fd[1]);
+        return 0;
+    }
+    if (pid == 0) {
+        dup2(pipe_fd[1], STDOUT_FILENO);
+        close(pipe_fd[0]);
+        close(pipe_fd[1]);
+        execl(env->executable, env->executable, "-I", script, (char *)NULL);
+        _exit(127);
+    }
+    close(pipe_fd[1]);
+    char output[2 * PATH_MAX] = "";
+    size_t used = 0;
+    ssize_t got;
+    while (used + 1 < sizeof output &&
+           (got = read(pipe_fd[0], output + used, sizeof output - 1 - used)) != 0) {
+        if (got < 0) {
+            if (errno == EINTR)
+                continue;
+            break;
+        }
+        used += (size_t)got;
+    }
+    output[used] = '\0';
+    close(pipe_fd[0]);
+    int status = 0;
+    while (waitpid(pid, &status, 0) < 0 && errno == EINTR)
+        ;
+    const char *source = getenv("VRCOSIM_FMU_PYTHON") && *getenv("VRCOSIM_FMU_PYTHON")
+                             ? " (from VRCOSIM_FMU_PYTHON)" : "";
+    if (!WIFEXITED(status) || WEXITSTATUS(status) != 0) {
+        report(to, fmi2Error, "%s.fmu: the Python %s%s does not run (%s %d): set "
+               "VRCOSIM_FMU_PYTHON to a Python %s executable with numpy, scipy and pythonfmu",
+               model_name, env->executable, source,
+               WIFEXITED(status) ? "exit status" : "signal",
+               WIFEXITED(status) ? WEXITSTATUS(status) : WTERMSIG(status), env->version);
+        return 0;
+    }
+    /* three lines: major.minor, libpython (empty when not shared), full version */
+    char *line2 = strchr(output, '\n');
+    char *line3 = line2 ? strchr(line2 + 1, '\n') : NULL;
+    if (!line2 || !line3) {
+        report(to, fmi2Error, "%s.fmu: unexpected answer from %s %s", model_name,
+               env->executable, script);
+        return 0;
+    }
+    *line2++ = '\0';
+    *line3++ = '\0';
+    trim(line3);
+    snprintf(env->libpython, sizeof env->libpython, "%s", line2);
+    snprintf(env->found_version, sizeof env->found_version, "%s", line3);
+    if (strcmp(output, env->version) != 0) {
+        report(to, fmi2Error, "%s.fmu was built for Python %s; %s%s is Python %s: set "
+               "VRCOSIM_FMU_PYTHON to a Python %s executable, or rebuild the FMU with that "
+               "Python", model_name, env->version, env->executable, source, line3,
+               env->version);
+        return 0;
+    }
+    if (!env->libpython[0]) {
+        report(to, fmi2Error, "%s.fmu: %s%s has no shared libpython (built without "
+               "--enable-shared), so it cannot run inside a C/C++ host: set "
+               "VRCOSIM_FMU_PYTHON to a Python %s built with a shared library", model_name,
+               env->executable, source, env->version);
+        return 0;
+    }
+    return 1;
+}
+
+static int resolve_python(void *handle, const Reporter *to)
+{
+#define RESOLVE(name)                                                                 \
+    py.name = (__typeof__(name) *)dlsym(handle, #name);                               \
+    if (!py.name) {                                                                   \
+        report(to, fmi2Error, "%s.fmu: the Python library has no %s", model_name, #name); \
+        return 0;                                                                     \
+    }
+    PYTHON_API(RESOLVE)
+#undef RESOLVE
+    return 1;
+}
+
+/* Start the interpreter once per process, or use the one already running
+ * (a Python host, or another FMU's loader). Called with start_lock held. */
+static int start_python(const char *resources, const Environment *env_in, const Reporter *to)
+{
+    if (python_ready)
+        return 1;
+    /* a Python host: the C API is already in the process */
+    void *running = dlsym(RTLD_DEFAULT, "Py_IsInitialized");
+    if (running && ((int (*)(void))running)()) {
+        if (!resolve_python(RTLD_DEFAULT, to))
+            return 0;
+        python_ready = 1;
+        return 1;
+    }
+    Environment env = *env_in;
+    if (!query_interpreter(resources, &env, to))
+        return 0;
+    void *lib = dlopen(env.libpython, RTLD_NOW | RTLD_GLOBAL | RTLD_NODELETE);
+    if (!lib) {
+        report(to, fmi2Error, "%s.fmu: cannot load %s: %s", model_name, env.libpython,
+               dlerror());
+        return 0;
+    }
+    if (!resolve_python(lib, to))
+        return 0;
+    if (py.Py_IsInitialized()) {
+        python_ready = 1;
+        return 1;
+    }
+    /* isolated: the host's PYTHON* variables and user site do not leak in,
+     * and Python installs no signal handlers (Ctrl-C stays the host's) */
+    PyConfig config;
+    py.PyConfig_InitIsolatedConfig(&config);
+    config.site_import = 1;
+    PyStatus status = py.PyConfig_SetBytesString(&config, &config.program_name, env.executable);
+    if (!py.PyStatus_Exception(status))
+        status = py.PyConfig_SetBytesString(&config, &config.executable, env.executable);
+    if (!py.PyStatus_Exception(status))
+        status = py.Py_InitializeFromConfig(&config);
+    py.PyConfig_Clear(&config);
+    if (py.PyStatus_Exception(status)) {
+        report(to, fmi2Error, "%s.fmu: Python %s (%s) does not start: %s%s%s", model_name,
+               env.found_version, env.executable, status.func ? status.func : "",
+               status.func ? ": " : "", status.err_msg ? status.err_msg : "unknown error");
+        return 0;
+    }
+    /* the GIL goes back; pythonfmu takes it with PyGILState_Ensure per call */
+    py.PyEval_SaveThread();
+    python_ready = 1;
+    return 1;
+}
+
+/* Inside the interpreter: the modules import and the slave script runs, and
+ * the refusal channel is agreed on. Sets `problem` to a sentence, or None. */
+static const char CHECK_SCRIPT[] =
+    "import os, sys\n"
+    "problem = None\n"
+    "def _check():\n"
+    "    if '%d.%d' % sys.version_info[:2] != version:\n"
+    "        return ('it was built for Python %s, and this process runs Python %s (%s)'\n"
+    "                % (version, sys.version.split()[0], sys.executable))\n"
+    "    if resources not in sys.path:\n"
+    "        sys.path.insert(0, resources)\n"
+    "    missing = []\n"
+    "    for name in requires.split():\n"
+    "        try:\n"
+    "            __import__(name)\n"
+    "        except Exception as exc:\n"
+    "            missing.append('%s (%s: %s)' % (name, type(exc).__name__, exc))\n"
+    "    if missing:\n"
+    "        return ('the Python at %s (%s) cannot import %s; install %s there, or set '\n"
+    "                'VRCOSIM_FMU_PYTHON to a Python %s executable that has them'\n"
+    "                % (sys.executable, sys.version.split()[0], '; '.join(missing),\n"
+    "                   ' '.join(m.split()[0] for m in missing), version))\n"
+    "    with open(os.path.join(resources, 'slavemodule.txt')) as f:\n"
+    "        module = f.readline().strip()\n"
+    "    path = os.path.join(resources, module + '.py')\n"
+    "    with open(path) as f:\n"
+    "        exec(compile(f.read(), path, 'exec'), {'__name__': module})\n"
+    "    import fmu_src.common\n"
+    "    global channel\n"
+    "    channel = fmu_src.common.refusal_channel(channel)\n"
+    "try:\n"
+    "    problem = _check()\n"
+    "except BaseException as exc:\n"
+    "    problem = 'its slave script fails: %s: %s' % (type(exc).__name__, exc)\n";
+
+static int check_environment(const char *resources, const Environment *env, const Reporter *to)
+{
+    PyGILState_STATE gil = py.PyGILState_Ensure();
+    int ok = 0;
+    PyObject *scope = py.PyDict_New();
+    PyObject *values[4] = {py.PyUnicode_DecodeFSDefault(resources),
+                           py.PyUnicode_FromString(env->version),
+                           py.PyUnicode_FromString(env->requires),
+                           py.PyLong_FromVoidPtr(&own_channel)};
+    const char *names[4] = {"resources", "version", "requires", "channel"};
+    for (int i = 0; i < 4; ++i) {
+        if (scope && values[i])
+            py.PyDict_SetItemString(scope, names[i], values[i]);
+        if (values[i])
+            py.Py_DecRef(values[i]);
+    }
+    PyObject *result = scope ? py.PyRun_StringFlags(CHECK_SCRIPT, Py_file_input, scope, scope, NULL) : NULL;
+    if (!result) {
+        py.PyErr_Clear();
+        report(to, fmi2Error, "%s.fmu: the environment check could not run", model_name);
+    } else {
+        py.Py_DecRef(result);
+        PyObject *problem = py.PyDict_GetItemString(scope, "problem");   /* borrowed */
+        const char *text = problem ? py.PyUnicode_AsUTF8(problem) : NULL;
+        if (text) {
+            report(to, fmi2Error, "%s.fmu cannot start: %s", model_name, text);
+        } else {
+            PyObject *agreed = py.PyDict_GetItemString(scope, "channel");
+            void *address = agreed ? py.PyLong_AsVoidPtr(agreed) : NULL;
+            if (address)
+                channel = (RefusalChannel *)address;
+            ok = 1;
+        }
+        py.PyErr_Clear();
+    }
+    if (scope)
+        py.Py_DecRef(scope);
+    py.PyGILState_Release(gil);
+    return ok;
+}
+
+/* -- pythonfmu's binary --------------------------------------------------- */
+#define FMI_FUNCTIONS(X)                                                                       \
+    X(fmi2Status, fmi2SetDebugLogging, (fmi2Component c, fmi2Boolean on, size_t n,             \
+                                        const fmi2String categories[]))                       \
+    X(fmi2Status, fmi2SetupExperiment, (fmi2Component c, fmi2Boolean tolerance_defined,        \
+                                        fmi2Real tolerance, fmi2Real start_time,               \
+                                        fmi2Boolean stop_time_defined, fmi2Real stop_time))    \
+    X(fmi2Status, fmi2EnterInitializationMode, (fmi2Component c))                              \
+    X(fmi2Status, fmi2ExitInitializationMode, (fmi2Component c))                               \
+    X(fmi2Status, fmi2Terminate, (fmi2Component c))                                            \
+    X(fmi2Status, fmi2Reset, (fmi2Component c))                                                \
+    X(fmi2Status, fmi2GetReal, (fmi2Component c, const fmi2ValueReference vr[], size_t n,      \
+                                fmi2Real value[]))                                            \
+    X(fmi2Status, fmi2GetInteger, (fmi2Component c, const fmi2ValueReference vr[], size_t n,   \
+                                   fmi2Integer value[]))                                      \
+    X(fmi2Status, fmi2GetBoolean, (fmi2Component c, const fmi2ValueReference vr[], size_t n,   \
+                                   fmi2Boolean value[]))                                      \
+    X(fmi2Status, fmi2GetString, (fmi2Component c, const fmi2ValueReference vr[], size_t n,    \
+                                  fmi2String value[]))                                        \
+    X(fmi2Status, fmi2SetReal, (fmi2Component c, const fmi2ValueReference vr[], size_t n,      \
+                                const fmi2Real value[]))                                      \
+    X(fmi2Status, fmi2SetInteger, (fmi2Component c, const fmi2ValueReference vr[], size_t n,   \
+                                   const fmi2Integer value[]))                                \
+    X(fmi2Status, fmi2SetBoolean, (fmi2Component c, const fmi2ValueReference vr[], size_t n,   \
+                                   const fmi2Boolean value[]))                                \
+    X(fmi2Status, fmi2SetString, (fmi2Component c, const fmi2ValueReference vr[], size_t n,    \
+                                  const fmi2String value[]))                                  \
+    X(fmi2Status, fmi2GetFMUstate, (fmi2Component c, fmi2FMUstate *state))                     \
+    X(fmi2Status, fmi2SetFMUstate, (fmi2Component c, fmi2FMUstate state))                      \
+    X(fmi2Status, fmi2FreeFMUstate, (fmi2Component c, fmi2FMUstate *state))                    \
+    X(fmi2Status, fmi2SerializedFMUstateSize, (fmi2Component c, fmi2FMUstate state,            \
+                                               size_t *size))                                 \
+    X(fmi2Status, fmi2SerializeFMUstate, (fmi2Component c, fmi2FMUstate state,                 \
+                                          fmi2Byte bytes[], size_t size))                     \
+    X(fmi2Status, fmi2DeSerializeFMUstate, (fmi2Component c, const fmi2Byte bytes[],           \
+                                            size_t size, fmi2FMUstate *state))                \
+    X(fmi2Status, fmi2GetDirectionalDerivative, (fmi2Component c,                              \
+                                                 const fmi2ValueReference unknown[], size_t nu, \
+                                                 const fmi2ValueReference known[], size_t nk,  \
+                                                 const fmi2Real dv_known[],                    \
+                                                 fmi2Real dv_unknown[]))                       \
+    X(fmi2Status, fmi2SetRealInputDerivatives, (fmi2Component c, const fmi2ValueReference vr[], \
+                                                size_t n, const fmi2Integer order[],           \
+                                                const fmi2Real value[]))                       \
+    X(fmi2Status, fmi2GetRealOutputDerivatives, (fmi2Component c,                              \
+                                                 const fmi2ValueReference vr[], size_t n,      \
+                                                 const fmi2Integer order[], fmi2Real value[])) \
+    X(fmi2Status, fmi2DoStep, (fmi2Component c, fmi2Real t, fmi2Real h,                        \
+                               fmi2Boolean no_set_prior))                                     \
+    X(fmi2Status, fmi2CancelStep, (fmi2Component c))                                           \
+    X(fmi2Status, fmi2GetStatus, (fmi2Component c, const fmi2StatusKind s, fmi2Status *value)) \
+    X(fmi2Status, fmi2GetRealStatus, (fmi2Component c, const fmi2StatusKind s,                 \
+                                      fmi2Real *value))                                       \
+    X(fmi2Status, fmi2GetIntegerStatus, (fmi2Component c, const fmi2StatusKind s,              \
+                                         fmi2Integer *value))                                 \
+    X(fmi2Status, fmi2GetBooleanStatus, (fmi2Component c, const fmi2StatusKind s,              \
+                                         fmi2Boolean *value))                                 \
+    X(fmi2Status, fmi2GetStringStatus, (fmi2Component c, const fmi2StatusKind s,               \
+                                        fmi2String *value))
+
+typedef fmi2Component (*InstantiateFunction)(fmi2String, fmi2Type, fmi2String, fmi2String,
+                                             const fmi2CallbackFunctions *, fmi2Boolean,
+                                             fmi2Boolean);
+typedef void (*FreeInstanceFunction)(fmi2Component);
+
+static struct {
+    InstantiateFunction fmi2Instantiate;
+    FreeInstanceFunction fmi2FreeInstance;
+#define DECLARE(ret, name, params) ret(*name) params;
+    FMI_FUNCTIONS(DECLARE)
+#undef DECLARE
+} slave;
+static int slave_loaded;
+
+static int load_slave_library(const Reporter *to)
+{
+    if (slave_loaded)
+        return 1;
+    char path[PATH_MAX];
+    snprintf(path, sizeof path, "%s/%s.pythonfmu.so", binaries_dir, model_name);
+    /* never unloaded: the interpreter keeps objects made through it */
+    void *lib = dlopen(path, RTLD_NOW | RTLD_LOCAL | RTLD_NODELETE);
+    if (!lib) {
+        report(to, fmi2Error, "%s.fmu: cannot load %s: %s", model_name, path, dlerror());
+        return 0;
+    }
+#define RESOLVE(ret, name, params)                                                      \
+    slave.name = (ret(*) params)dlsym(lib, #name);                                      \
+    if (!slave.name) {                                                                  \
+        report(to, fmi2Error, "%s.fmu: %s has no %s", model_name, path, #name);         \
+        return 0;                                                                       \
+    }
+    RESOLVE(fmi2Component, fmi2Instantiate, (fmi2String, fmi2Type, fmi2String, fmi2String,
+                                             const fmi2CallbackFunctions *, fmi2Boolean,
+                                             fmi2Boolean))
+    RESOLVE(void, fmi2FreeInstance, (fmi2Component))
+    FMI_FUNCTIONS(RESOLVE)
+#undef RESOLVE
+    slave_loaded = 1;
+    return 1;
+}
+
+/* -- instances ------------------------------------------------------------ */
+typedef struct {
+    fmi2Component inner;                /* pythonfmu's component */
+    fmi2CallbackFunctions host;         /* the host's callbacks, copied */
+    fmi2CallbackFunctions to_loader;    /* what pythonfmu gets: logs come here */
+    char *instance_name;
+    int logging_on;                     /* the host's loggingOn / fmi2SetDebugLogging */
+} Instance;
+
+static void log_from_slave(fmi2ComponentEnvironment environment, fmi2String name,
+                           fmi2Status status, fmi2String category, fmi2String format, ...)
+{
+    Instance *self = (Instance *)environment;
+    if (!self || !self->host.logger || (status < fmi2Warning && !self->logging_on))
+        return;
+    /* pythonfmu passes the message as the format, unexpanded: it is text */
+    host_log(&self->host, name ? name : self->instance_name, status,
+             category ? category : "logAll", format ? format : "");
+}
+
+/* The status the host gets: fmi2Error when the slave refused the call. */
+static fmi2Status finish(Instance *self, fmi2Status status)
+{
+    char text[MESSAGE_MAX];
+    if (!channel->take(text, sizeof text))
+        return status;
+    if (self->host.logger)
+        host_log(&self->host, self->instance_name, fmi2Error, "logStatusError", text);
+    return fmi2Error;
+}
+
+EXPORT const char *fmi2GetTypesPlatform(void) { return "default"; }
+EXPORT const char *fmi2GetVersion(void) { return "2.0"; }
+
+EXPORT fmi2Component fmi2Instantiate(fmi2String instance_name, fmi2Type type, fmi2String guid,
+                                     fmi2String resource_location,
+                                     const fmi2CallbackFunctions *functions,
+                                     fmi2Boolean visible, fmi2Boolean logging_on)
+{
+    Reporter to = {functions, instance_name ? instance_name : model_name};
+    char resources[PATH_MAX];
+    Environment env;
+    memset(&env, 0, sizeof env);
+    pthread_mutex_lock(&start_lock);
+    locate_self();
+    int ok = resources_path(resource_location, resources, sizeof resources);
+    if (!ok)
+        report(&to, fmi2Error, "%s.fmu: no resource location (fmuResourceLocation is %s)",
+               model_name, resource_location ? resource_location : "NULL");
+    ok = ok && read_environment(resources, &env, &to) && start_python(resources, &env, &to) &&
+         check_environment(resources, &env, &to) && load_slave_library(&to);
+    pthread_mutex_unlock(&start_lock);
+    if (!ok)
+        return NULL;
+    Instance *self = calloc(1, sizeof *self);
+    if (!self) {
+        report(&to, fmi2Fatal, "%s.fmu: out of memory", model_name);
+        return NULL;
+    }
+    if (functions)
+        self->host = *functions;
+    self->to_loader = self->host;
+    self->to_loader.logger = log_from_slave;
+    self->to_loader.componentEnvironment = self;
+    self->instance_name = strdup(instance_name ? instance_name : model_name);
+    self->logging_on = logging_on;
+    channel->take(NULL, 0);
+    /* pythonfmu logs only with logging on: it always logs here, and the
+     * filter above applies the host's choice */
+    self->inner = slave.fmi2Instantiate(self->instance_name, type, guid, resource_location,
+                                        &self->to_loader, visible, 1);
+    char text[MESSAGE_MAX];
+    if (channel->take(text, sizeof text))
+        report(&to, fmi2Error, "%s", text);
+    if (!self->inner) {
+        free(self->instance_name);
+        free(self);
+        return NULL;
+    }
+    return self;
+}
+
+EXPORT void fmi2FreeInstance(fmi2Component c)
+{
+    Instance *self = (Instance *)c;
+    if (!self)
+        return;
+    slave.fmi2FreeInstance(self->inner);
+    free(self->instance_name);
+    free(self);
+}
+
+EXPORT fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n,
+                                      const fmi2String categories[])
+{
+    Instance *self = (Instance *)c;
+    if (!self)
+        return fmi2Error;
+    self->logging_on = on;
+    (void)n;
+    (void)categories;
+    return fmi2OK;
+}
+
+#define FORWARD(ret, name, params, ...)                                   \
+    EXPORT ret name params                                                \
+    {                                                                     \
+        Instance *self = (Instance *)c;                                   \
+        if (!self)                                                        \
+            return fmi2Error;                                             \
+        channel->take(NULL, 0);                                           \
+        return finish(self, slave.name(self->inner, __VA_ARGS__));        \
+    }
+#define FORWARD0(ret, name, params)                                       \
+    EXPORT ret name params                                                \
+    {                                                                     \
+        Instance *self = (Instance *)c;                                   \
+        if (!self)                                                        \
+            return fmi2Error;                                             \
+        channel->take(NULL, 0);                                           \
+        return finish(self, slave.name(self->inner));                     \
+    }
+
+FORWARD(fmi2Status, fmi2SetupExperiment, (fmi2Component c, fmi2Boolean tolerance_defined,
+        fmi2Real tolerance, fmi2Real start_time, fmi2Boolean stop_time_defined,
+        fmi2Real stop_time), tolerance_defined, tolerance, start_time, stop_time_defined,
+        stop_time)
+FORWARD0(fmi2Status, fmi2EnterInitializationMode, (fmi2Component c))
+FORWARD0(fmi2Status, fmi2ExitInitializationMode, (fmi2Component c))
+FORWARD0(fmi2Status, fmi2Terminate, (fmi2Component c))
+FORWARD0(fmi2Status, fmi2Reset, (fmi2Component c))
+FORWARD0(fmi2Status, fmi2CancelStep, (fmi2Component c))
+FORWARD(fmi2Status, fmi2GetReal, (fmi2Component c, const fmi2ValueReference vr[], size_t n,
+        fmi2Real value[]), vr, n, value)
+FORWARD(fmi2Status, fmi2GetInteger, (fmi2Component c, const fmi2ValueReference vr[], size_t n,
+        fmi2Integer value[]), vr, n, value)
+FORWARD(fmi2Status, fmi2GetBoolean, (fmi2Component c, const fmi2ValueReference vr[], size_t n,
+        fmi2Boolean value[]), vr, n, value)
+FORWARD(fmi2Status, fmi2GetString, (fmi2Component c, const fmi2ValueReference vr[], size_t n,
+        fmi2String value[]), vr, n, value)
+FORWARD(fmi2Status, fmi2SetReal, (fmi2Component c, const fmi2ValueReference vr[], size_t n,
+        const fmi2Real value[]), vr, n, value)
+FORWARD(fmi2Status, fmi2SetInteger, (fmi2Component c, const fmi2ValueReference vr[], size_t n,
+        const fmi2Integer value[]), vr, n, value)
+FORWARD(fmi2Status, fmi2SetBoolean, (fmi2Component c, const fmi2ValueReference vr[], size_t n,
+        const fmi2Boolean value[]), vr, n, value)
+FORWARD(fmi2Status, fmi2SetString, (fmi2Component c, const fmi2ValueReference vr[], size_t n,
+        const fmi2String value[]), vr, n, value)
+FORWARD(fmi2Status, fmi2GetFMUstate, (fmi2Component c, fmi2FMUstate *state), state)
+FORWARD(fmi2Status, fmi2SetFMUstate, (fmi2Component c, fmi2FMUstate state), state)
+FORWARD(fmi2Status, fmi2FreeFMUstate, (fmi2Component c, fmi2FMUstate *state), state)
+FORWARD(fmi2Status, fmi2SerializedFMUstateSize, (fmi2Component c, fmi2FMUstate state,
+        size_t *size), state, size)
+FORWARD(fmi2Status, fmi2SerializeFMUstate, (fmi2Component c, fmi2FMUstate state,
+        fmi2Byte bytes[], size_t size), state, bytes, size)
+FORWARD(fmi2Status, fmi2GetDirectionalDerivative, (fmi2Component c,
+        const fmi2ValueReference unknown[], size_t nu, const fmi2ValueReference known[],
+        size_t nk, const fmi2Real dv_known[], fmi2Real dv_unknown[]), unknown, nu, known, nk,
+        dv_known, dv_unknown)
+FORWARD(fmi2Status, fmi2SetRealInputDerivatives, (fmi2Component c,
+        const fmi2ValueReference vr[], size_t n, const fmi2Integer order[],
+        const fmi2Real value[]), vr, n, order, value)
+FORWARD(fmi2Status, fmi2GetRealOutputDerivatives, (fmi2Component c,
+        const fmi2ValueReference vr[], size_t n, const fmi2Integer order[], fmi2Real value[]),
+        vr, n, order, value)
+FORWARD(fmi2Status, fmi2DoStep, (fmi2Component c, fmi2Real t, fmi2Real h,
+        fmi2Boolean no_set_prior), t, h, no_set_prior)
+FORWARD(fmi2Status, fmi2GetStatus, (fmi2Component c, const fmi2StatusKind s,
+        fmi2Status *value), s, value)
+FORWARD(fmi2Status, fmi2GetRealStatus, (fmi2Component c, const fmi2StatusKind s,
+        fmi2Real *value), s, value)
+FORWARD(fmi2Status, fmi2GetIntegerStatus, (fmi2Component c, const fmi2StatusKind s,
+        fmi2Integer *value), s, value)
+FORWARD(fmi2Status, fmi2GetBooleanStatus, (fmi2Component c, const fmi2StatusKind s,
+        fmi2Boolean *value), s, value)
+FORWARD(fmi2Status, fmi2GetStringStatus, (fmi2Component c, const fmi2StatusKind s,
+        fmi2String *value), s, value)
+
+/* A refused deserialization leaves no state behind. */
+EXPORT fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte bytes[], size_t size,
+                                          fmi2FMUstate *state)
+{
+    Instance *self = (Instance *)c;
+    if (!self || !state)
+        return fmi2Error;
+    channel->take(NULL, 0);
+    fmi2Status status = finish(self, slave.fmi2DeSerializeFMUstate(self->inner, bytes, size,
+                                                                   state));
+    if (status == fmi2Error && *state) {
+        slave.fmi2FreeFMUstate(self->inner, state);
+        *state = NULL;
+    }
+    return status;
+}
