@@ -33,6 +33,24 @@ class SimulationParams:
                                  f"< duration={self.duration!r} s")
 
 
+#: a duration within this fraction of a step of a whole number of steps is
+#: taken as that number (decimal durations and steps are not exact binary)
+STEP_ROUNDING = 1e-6
+
+
+def step_count(duration, step, name="dt"):
+    """The number of steps of ``step`` (s) in ``duration`` (s). A duration
+    that is not a whole number of steps is refused rather than run to another
+    end time: the run would end at n*step, not where the user asked."""
+    count = round(duration / step)
+    if count < 1 or abs(count * step - duration) > STEP_ROUNDING * step:
+        whole = max(1, count) * step
+        raise ParameterError(f"parameter {name}={step!r} s does not divide duration="
+                             f"{duration!r} s ({duration / step:.6g} steps): choose a duration "
+                             f"that is a whole number of steps, e.g. {whole:.9g} s")
+    return int(count)
+
+
 SECTIONS = {"vehicle": VehicleParams, "pavement": PavementParams, "simulation": SimulationParams}
 #: parameter name -> section
 SECTION_OF = {name: section for section, cls in SECTIONS.items() for name in field_specs(cls)}

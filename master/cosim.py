@@ -23,6 +23,7 @@ from vrcommon.errors import ParameterError, SimulationError
 from vehicle_fmu import Vehicle
 from pavement_fmu import Pavement, RoadProfile
 from .algorithms import make_algorithm
+from .config import step_count
 from .coupling import CONNECTIONS, FORCES, PAVEMENT_TO_VEHICLE, POSITIONS, consistent_start
 from .observers import RecordingObserver
 from .reference import preroll_vehicle
@@ -166,10 +167,7 @@ def run_cosim(config, algorithm="jacobi", step=None, extrapolation=None, fmu_dir
     step = sim.dt if step is None else float(step)
     if not step > 0:
         raise ParameterError(f"parameter step={step!r} is out of range: must be > 0 s")
-    steps = int(round(sim.duration / step))
-    if steps < 1:
-        raise ParameterError(f"parameter step={step!r} s is out of range: the duration "
-                             f"{sim.duration!r} s holds no step of it")
+    steps = step_count(sim.duration, step, "step")
     if start not in START_MODES:
         raise ParameterError(f"unknown start {start!r} (known: {', '.join(START_MODES)})")
     from .build import ensure_fmus

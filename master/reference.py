@@ -16,6 +16,7 @@ from vrcommon.errors import SimulationError
 from vrcommon.integrators import check_stable_step
 from vehicle_fmu import Vehicle
 from pavement_fmu import Pavement
+from .config import step_count
 from .coupling import consistent_start
 from .results import Recorder, responses
 
@@ -118,7 +119,7 @@ def run_reference(config, recorder=None):
     recorded so far are kept in ``recorder`` and the error is re-raised.
     """
     sim = config.simulation
-    steps = int(round(sim.duration / sim.dt))
+    steps = step_count(sim.duration, sim.dt)
     wall0 = _time.perf_counter()
     solver = ReferenceSolver(config)
     recorder = recorder if recorder is not None else Recorder(steps + 1)

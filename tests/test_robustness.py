@@ -372,7 +372,7 @@ CONFIG_FILES = {
     (["--set", "NM=forty"], "parameter NM='forty': must be an integer"),
     (["--set", "nu1=0.5"], "parameter nu1=0.5 is out of range: must be in (-1.0, 0.5)"),
     (["--set", "weight=3"], "unknown parameter 'weight'"),
-    (["--step", "10"], "parameter step=10.0 s is out of range"),
+    (["--step", "10"], "parameter step=10.0 s does not divide"),
     (["--step", "nan"], "parameter step=nan is out of range"),
 ])
 def test_cli_bad_configuration_is_one_line_naming_it(tmp_path, args, culprit):

@@ -288,6 +288,14 @@ static int read_environment(const char *resources, Environment *env, const Repor
  * resources/python_query.py (the same script the build ran). */
 static int query_interpreter(const char *resources, Environment *env, const Reporter *to)
 {
+    const char *source = getenv("VRCOSIM_FMU_PYTHON") && *getenv("VRCOSIM_FMU_PYTHON")
+                             ? " (from VRCOSIM_FMU_PYTHON)" : "";
+    if (access(env->executable, X_OK) != 0) {
+        report(to, fmi2Error, "%s.fmu: the Python %s%s cannot be run (%s): set "
+               "VRCOSIM_FMU_PYTHON to a Python %s executable that imports %s", model_name,
+               env->executable, source, strerror(errno), env->version, env->requires);
+        return 0;
+    }
     char script[PATH_MAX];
     snprintf(script, sizeof script, "%s/python_query.py", resources);
     int pipe_fd[2];
@@ -327,14 +335,13 @@ static int query_interpreter(const char *resources, Environment *env, const Repo
     int status = 0;
     while (waitpid(pid, &status, 0) < 0 && errno == EINTR)
         ;
-    const char *source = getenv("VRCOSIM_FMU_PYTHON") && *getenv("VRCOSIM_FMU_PYTHON")
-                             ? " (from VRCOSIM_FMU_PYTHON)" : "";
     if (!WIFEXITED(status) || WEXITSTATUS(status) != 0) {
         report(to, fmi2Error, "%s.fmu: the Python %s%s does not run (%s %d): set "
-               "VRCOSIM_FMU_PYTHON to a Python %s executable with numpy, scipy and pythonfmu",
+               "VRCOSIM_FMU_PYTHON to a Python %s executable that imports %s",
                model_name, env->executable, source,
                WIFEXITED(status) ? "exit status" : "signal",
-               WIFEXITED(status) ? WEXITSTATUS(status) : WTERMSIG(status), env->version);
+               WIFEXITED(status) ? WEXITSTATUS(status) : WTERMSIG(status), env->version,
+               env->requires);
         return 0;
     }
     /* three lines: major.minor, libpython (empty when not shared), full version */

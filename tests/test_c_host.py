@@ -1,0 +1,130 @@
+"""The FMUs in a C host of the project's own (tests/native/fmi_host.c): the
+FMU's binary is dlopened by a C program with nothing of Python in its
+process or its environment (``env -i PATH=/usr/bin:/bin``), as OMSimulator,
+Ecos or libcosim load it. The loader (fmu_src/native/fmu_loader.c) must
+find the recorded Python by itself, and the process must exit cleanly.
+
+Reference values come from the same FMU run through fmpy in this Python
+process (the Python host path), which must agree to the last bit: both run
+the same Python code on the same inputs."""
+import os
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from fmpy import read_model_description
+
+from master.build import PYTHON_OVERRIDE
+
+pytestmark = pytest.mark.fmu
+
+CLEAN_ENV = {"PATH": "/usr/bin:/bin"}
+STEPS = 100
+STEP = 1.25e-4
+#: a small plate: the C host proves loading and exit, not convergence
+SMALL_PLATE = {"NM": 12, "NN": 4}
+OBSERVED = {"vehicle": ("Ft1", "ab", "xt1"), "pavement": ("zc1", "w1", "vzc1")}
+FORCES = {"Ft1": 2.0e4, "Ft2": 3.0e4, "Ft3": 2.0e4, "Ft4": 3.0e4}
+
+
+@pytest.fixture(scope="module")
+def fmi_host(tmp_path_factory):
+    """The C host, compiled with the system's cc."""
+    compiler = shutil.which("cc") or shutil.which("gcc")
+    assert compiler, "the C host test needs a C compiler (cc), which vrcosim build needs too"
+    out = tmp_path_factory.mktemp("c_host") / "fmi_host"
+    source = os.path.join(os.path.dirname(__file__), "native", "fmi_host.c")
+    subprocess.run([compiler, "-O1", "-Wall", "-o", str(out), source, "-ldl"], check=True)
+    return out
+
+
+def host_arguments(fmu, name):
+    """fmi_host's settings and outputs for ``name`` (value references from
+    the model description)."""
+    refs = {v.name: v.valueReference for v in read_model_description(str(fmu)).modelVariables}
+    args = []
+    if name == "pavement":
+        args += [f"i:{refs[k]}={v}" for k, v in SMALL_PLATE.items()]
+    return args + [f"o:{refs[k]}" for k in OBSERVED[name]]
+
+
+def run_host(fmi_host, unzipped, model, args, env=None):
+    return subprocess.run([str(fmi_host), str(unzipped), model, str(STEPS), repr(STEP), *args],
+                          env=env or CLEAN_ENV, capture_output=True, text=True, timeout=600)
+
+
+def fmpy_rows(fmu, name):
+    """The same run through fmpy in this process: (t, observed...) per step."""
+    from fmpy import simulate_fmu
+    start = dict(SMALL_PLATE) if name == "pavement" else {}
+    result = simulate_fmu(str(fmu), start_time=0.0, stop_time=STEPS * STEP, step_size=STEP,
+                          output_interval=STEP, start_values=start,
+                          output=list(OBSERVED[name]), fmi_call_logger=None)
+    return np.array([[row[k] for k in OBSERVED[name]] for row in result])
+
+
+@pytest.mark.parametrize("name,model", [("vehicle", "Vehicle"), ("pavement", "Pavement")])
+def test_fmu_runs_in_a_c_host_with_nothing_preloaded(fmi_host, fmus, unzipped, name, model):
+    args = host_arguments(fmus[name], name)
+    outputs = []
+    for run in range(5):
+        done = run_host(fmi_host, unzipped[name], model, args)
+        # a crash at exit (a signal, status < 0) after the rows were written fails here
+        assert done.returncode == 0, (f"run {run + 1} of 5: exit status {done.returncode}\n"
+                                      + done.stderr[-2000:])
+        rows = np.array([[float(x) for x in line.split(",")]
+                         for line in done.stdout.splitlines()])
+        assert rows.shape == (STEPS, 1 + len(OBSERVED[name]))
+        assert np.all(np.isfinite(rows))
+        outputs.append(rows)
+    for rows in outputs[1:]:
+        assert np.array_equal(rows, outputs[0])
+    assert np.allclose(outputs[0][:, 0], STEP * np.arange(1, STEPS + 1), rtol=0, atol=1e-15)
+    # fmpy's rows start at t = 0; the C host prints after each step
+    expected = fmpy_rows(fmus[name], name)[1:STEPS + 1]
+    assert np.array_equal(outputs[0][:, 1:], expected)
+
+
+def test_pavement_in_a_c_host_is_loaded_with_forces_that_deflect_it(fmi_host, fmus, unzipped):
+    """Not a trivially zero run: forces set through the C API deflect the plate."""
+    refs = {v.name: v.valueReference for v in
+            read_model_description(str(fmus["pavement"])).modelVariables}
+    args = host_arguments(fmus["pavement"], "pavement") + \
+        [f"r:{refs[k]}={v}" for k, v in FORCES.items()]
+    done = run_host(fmi_host, unzipped["pavement"], "Pavement", args)
+    assert done.returncode == 0, done.stderr[-2000:]
+    w1 = np.array([float(line.split(",")[2]) for line in done.stdout.splitlines()])
+    assert w1[-1] > 0.0         # down positive, under a downward force
+
+
+def failed_start(fmi_host, unzipped, python):
+    env = dict(CLEAN_ENV, **{PYTHON_OVERRIDE: str(python)})
+    return run_host(fmi_host, unzipped["vehicle"], "Vehicle", [], env=env)
+
+
+def test_a_python_without_numpy_is_named_and_instantiate_fails(fmi_host, unzipped, tmp_path):
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(tmp_path / "bare")],
+                   check=True)
+    done = failed_start(fmi_host, unzipped, tmp_path / "bare" / "bin" / "python")
+    assert done.returncode == 4                    # fmi2Instantiate returned NULL
+    assert "cannot import numpy" in done.stderr and "status 3" in done.stderr
+    assert "basic_string" not in done.stderr
+
+
+def test_a_missing_python_is_named(fmi_host, unzipped, tmp_path):
+    done = failed_start(fmi_host, unzipped, tmp_path / "no" / "python")
+    assert done.returncode == 4
+    assert str(tmp_path / "no" / "python") in done.stderr and "cannot be run" in done.stderr
+
+
+def test_a_python_of_another_version_is_refused(fmi_host, unzipped, tmp_path):
+    """A stand-in interpreter that answers the loader's query as Python 3.99."""
+    fake = tmp_path / "python3.99"
+    fake.write_text("#!/bin/sh\necho 3.99\necho /nonexistent/libpython3.99.so\necho 3.99.0\n")
+    fake.chmod(0o755)
+    done = failed_start(fmi_host, unzipped, fake)
+    assert done.returncode == 4
+    built = "%d.%d" % sys.version_info[:2]
+    assert f"built for Python {built}" in done.stderr and "3.99.0" in done.stderr
