@@ -5,10 +5,14 @@
   parameter binding each, ``resources/Vehicle.fmu``, ``resources/Pavement.fmu``
   and the parameter set as ``resources/Vehicle.ssv``, ``resources/Pavement.ssv``
   (libcosim binds a parameter set to a component only and ignores SSP's
-  ``prefix``, so each component gets its own file).
+  ``prefix``, so each component gets its own file; both files name the one
+  set PARAMETER_SET, which is how ecos joins them). The SSD carries the
+  fixed-step master and the step for OSP libcosim (DefaultExperiment) and
+  for OMSimulator (the System's ``org.openmodelica`` annotation).
 * :func:`export_container` packs both FMUs into one FMU with fmpy's
   container_fmu (the coupled system as a single FMU any importer runs).
-* :func:`simulate_ssp_fmpy`, :func:`run_libcosim` run them and return rows
+* :func:`simulate_ssp_fmpy`, :func:`run_libcosim`, :func:`run_ecos` (the
+  ``ecos`` command line of the PyPI package ecospy) run them and return rows
   with the columns of master.results, to compare with master.cosim.run_cosim.
 * :func:`register_commands` adds ``vrcosim export-ssp`` and
   ``vrcosim export-container``.
@@ -20,7 +24,14 @@ would end with (master.cosim.start_inputs). With those the FMUs start
 consistently under any master, including one that exchanges nothing in
 initialization mode.
 """
+import csv
+import importlib.util
 import json
+import os
+import re
+import shutil
+import signal
+import subprocess
 import tempfile
 import uuid
 import zipfile
@@ -38,6 +49,10 @@ NAME = "Coupled"
 COMPONENTS = {"vehicle": "Vehicle", "pavement": "Pavement"}     # instance -> FMU stem
 DEFAULT_SSP = Path("build") / f"{NAME}.ssp"
 DEFAULT_CONTAINER = Path("build") / f"{NAME}.fmu"
+#: the name of the parameter set in every SSV: ecos joins the SSVs of all
+#: components that carry the same name into one set and applies only the set
+#: named on its command line (--parameterSet), so one name for both files
+PARAMETER_SET = NAME
 #: recorded columns (master.results.COLUMNS) by the component that outputs them
 OBSERVED = {src: [c for c in COLUMNS[1:] if COLUMN_SOURCE[c] == src] for src in COMPONENTS}
 
@@ -46,6 +61,9 @@ NS = {
     "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
     "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
     "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
+    # the URI that OMSimulator declares for its prefix (it matches the
+    # prefix "oms:" itself, not the URI)
+    "oms": "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd",
 }
 for _prefix, _uri in NS.items():
     ET.register_namespace(_prefix, _uri)
@@ -104,8 +122,8 @@ def _variables(md):
 
 
 # -- SSP ---------------------------------------------------------------------------------
-def _ssv(name, values, variables):
-    root = ET.Element(_q("ssv:ParameterSet"), version="1.0", name=name)
+def _ssv(values, variables):
+    root = ET.Element(_q("ssv:ParameterSet"), version="1.0", name=PARAMETER_SET)
     params = ET.SubElement(root, _q("ssv:Parameters"))
     for pname, value in values.items():
         kind = variables[pname].type
@@ -146,6 +164,7 @@ def _ssd(fmus, config, step):
     for c in CONNECTIONS:
         ET.SubElement(connections, _q("ssd:Connection"), startElement=c.source,
                       startConnector=c.output, endElement=c.target, endConnector=c.input)
+    _omsimulator_master(ET.SubElement(system, _q("ssd:Annotations")), step)
     unit_list = ET.SubElement(root, _q("ssd:Units"))
     for uname, base in sorted(units.items()):
         unit = ET.SubElement(unit_list, _q("ssc:Unit"), name=uname)
@@ -161,6 +180,26 @@ def _ssd(fmus, config, step):
     return root
 
 
+#: OMSimulator's fixed-step master for a system of co-simulation FMUs
+#: (OMSimulatorLib SystemWC: solver "oms-ma") and its default tolerance,
+#: which it passes to fmi2SetupExperiment
+OMS_FIXED_STEP_MASTER = "oms-ma"
+OMS_RELATIVE_TOLERANCE = 1e-4
+
+
+def _omsimulator_master(annotations, step):
+    """OMSimulator's annotation of a System: without it, its SSP import finds
+    no system type and aborts ("[NewSystem] internal error"). It reads only
+    the first ssc:Annotation of the System's Annotations and matches the
+    qualified names ("oms:FixedStepMaster") literally: this one comes first,
+    written as OMSimulator writes it."""
+    oms = ET.SubElement(annotations, _q("ssc:Annotation"), type="org.openmodelica")
+    information = ET.SubElement(ET.SubElement(oms, _q("oms:Annotations")),
+                                _q("oms:SimulationInformation"))
+    ET.SubElement(information, _q("oms:FixedStepMaster"), description=OMS_FIXED_STEP_MASTER,
+                  stepSize=repr(step), relativeTolerance=repr(OMS_RELATIVE_TOLERANCE))
+
+
 def _xml_bytes(root):
     ET.indent(root)
     # the namespaces on the root element only: libcosim reads every attribute
@@ -172,7 +211,8 @@ def export_ssp(out=DEFAULT_SSP, config=None, step=None, fmu_dir=None):
     """Write the SSP archive ``out`` for ``config`` (default: the paper's) with
     communication step ``step`` (default config.simulation.dt; stored in the
     OSP annotation of the DefaultExperiment, whose stopTime is the configured
-    duration). Returns the path."""
+    duration, and in OMSimulator's annotation of the System). Returns the
+    path."""
     from fmpy.ssp.ssd import read_ssd
     config, step = _config_and_step(config, step)
     fmus = _fmus(fmu_dir)
@@ -186,7 +226,7 @@ def export_ssp(out=DEFAULT_SSP, config=None, step=None, fmu_dir=None):
             path, md = fmus[name]
             zf.write(path, f"resources/{stem}.fmu")
             zf.writestr(f"resources/{stem}.ssv",
-                        _xml_bytes(_ssv(name, values[name], _variables(md))))
+                        _xml_bytes(_ssv(values[name], _variables(md))))
     try:
         read_ssd(str(tmp), validate=True)       # SSP 1.0 schemas of the SSD and the SSVs
     except Exception as exc:
@@ -349,6 +389,164 @@ def run_libcosim(ssp=None, config=None, step=None, duration=None, fmu_dir=None,
             for column, value in zip(OBSERVED[name],
                                      observer.last_real_values(index[name], wanted[name])):
                 rows[n][column] = value
+    return rows
+
+
+# -- Ecos (the ecos command line of ecospy) --------------------------------------------------
+#: a shared library that ecos links and the Debian package that has it
+_ECOS_LIBRARY_PACKAGES = {"libtbb.so.12": "libtbb12"}
+#: how ecos names a column of its CSV: ``instance::variable[TYPE]``
+_ECOS_COLUMN = re.compile(r"(?P<instance>.+?)::(?P<variable>.+)\[(?P<type>REAL|INT|BOOL|STR)\]$")
+
+
+def ecos_executable():
+    """Path of the ``ecos`` command line inside the installed PyPI package
+    ecospy. Found without importing ecospy: the import loads ecos's library,
+    which fails without TBB, and the binary is all that is used here. The
+    wheel installs it without the execute bit (chmod +x it once)."""
+    spec = importlib.util.find_spec("ecospy")
+    if spec is None or not spec.submodule_search_locations:
+        raise VrcosimError("ecos is not installed: pip install ecospy (its wheel ships the "
+                           "ecos command line)")
+    name = "ecos.exe" if os.name == "nt" else "ecos"
+    path = Path(next(iter(spec.submodule_search_locations))) / "binaries" / name
+    if not path.is_file():
+        raise VrcosimError(f"ecos is not installed: ecospy has no {path}")
+    return path
+
+
+def _run_ecos_binary(executable, args, **kwargs):
+    """Run ecos; a binary that cannot start is a VrcosimError in one line."""
+    try:
+        proc = subprocess.run([str(executable), *args], capture_output=True, text=True, **kwargs)
+    except FileNotFoundError:
+        raise VrcosimError(f"ecos is not installed: no {executable}: pip install ecospy") from None
+    except PermissionError:
+        raise VrcosimError(f"{executable} is not executable (ecospy's wheel installs it without "
+                           f"the execute bit): chmod +x {executable}") from None
+    # the dynamic loader's own message, exit status 127
+    missing = re.search(r"error while loading shared libraries: ([^:]+):", proc.stderr)
+    if proc.returncode == 127 and missing:
+        library = missing.group(1).strip()
+        package = _ECOS_LIBRARY_PACKAGES.get(library)
+        remedy = f" (Debian's package {package}: apt-get install {package})" if package else ""
+        raise VrcosimError(f"ecos cannot start: the shared library {library} is missing{remedy}")
+    return proc
+
+
+def ecos_version(executable=None):
+    """``ecos --version`` ("v0.7.2"): whether ecos is installed and starts."""
+    executable = ecos_executable() if executable is None else Path(executable)
+    proc = _run_ecos_binary(executable, ["--version"], timeout=60)
+    if proc.returncode != 0:
+        raise VrcosimError(f"{executable} --version failed with status {proc.returncode}: "
+                           f"{_last_line(proc)}")
+    return proc.stdout.strip()
+
+
+def ecos_arguments(ssp, step, steps):
+    """The arguments of ``ecos`` that run ``steps`` communication steps of
+    ``step`` s on the SSP with its parameter set.
+
+    ecos's command line takes neither the step nor the stop time from the
+    SSD, applies a parameter set only when it is named (--parameterSet), and
+    steps while time + step <= stopTime, its time a float sum of the steps:
+    at stopTime = n H that sum overshoots and it takes n - 1 steps, so the
+    stop time is given half a step beyond the last. Its log goes to stdout;
+    from warnings up only."""
+    return ["simulate", "--path", str(Path(ssp).resolve()), "--stepSize", repr(step),
+            "--stopTime", repr((steps + 0.5) * step), "--parameterSet", PARAMETER_SET,
+            "--logLevel", "warn"]
+
+
+def read_ecos_columns(path):
+    """ecos's CSV as {"iterations": ..., "time": ..., "component.variable":
+    float array} (String variables left out). ecos writes a Real with
+    std::to_string, i.e. with six decimals, a Boolean as 0/1 and the time
+    with six significant digits; a line cut short by a crash is dropped."""
+    with open(path, newline="", encoding="utf-8") as f:
+        reader = csv.reader(f, skipinitialspace=True)
+        header = next(reader, [])
+        lines = [line for line in reader if len(line) == len(header)]
+    columns = {}
+    for i, label in enumerate(header):
+        match = _ECOS_COLUMN.match(label)
+        if label in ("iterations", "time"):
+            columns[label] = np.array([line[i] for line in lines], dtype=float)
+        elif match and match["type"] != "STR":
+            columns[f"{match['instance']}.{match['variable']}"] = np.array(
+                [line[i] for line in lines], dtype=float)
+    return columns
+
+
+def read_ecos_csv(path, step):
+    """Rows (master.results columns) from ecos's CSV: one per iteration from
+    the one written after initialization (t = 0), the time iteration * step
+    (ecos prints it with six significant digits only)."""
+    columns = read_ecos_columns(path)
+    rows = _empty_rows(len(columns.get("iterations", ())))
+    if len(rows):
+        rows["time"] = columns["iterations"] * step
+        for name in COLUMNS[1:]:
+            rows[name] = columns[f"{COLUMN_SOURCE[name]}.{name}"]
+    return rows
+
+
+def _last_line(proc):
+    lines = (proc.stderr.strip() or proc.stdout.strip()).splitlines()
+    return lines[-1] if lines else "no message"
+
+
+def _exit_status(returncode):
+    if returncode < 0:
+        try:
+            return f"was killed by {signal.Signals(-returncode).name}"
+        except ValueError:
+            return f"was killed by signal {-returncode}"
+    return f"exited with status {returncode}"
+
+
+def run_ecos(ssp, stop_time=None, step=None, env=None, executable=None, timeout=None,
+             csv_dir=None):
+    """Run the SSP archive under the ecos command line (the C++ host of the
+    PyPI package ecospy, ``ecos simulate``; ecos_arguments) in a temporary
+    working directory, and read the CSV it writes there (``<SSP stem>.csv``).
+
+    ecos's fixed-step algorithm is a Jacobi scheme with zero-order hold that
+    starts as libcosim does (N = 2 rounds of transfers in initialization
+    mode); the SSP's parameter set (PARAMETER_SET) is applied to both
+    components after entering initialization mode. Step and stop time from
+    the SSD's DefaultExperiment unless given. ``env``: the environment of
+    the process (default: this one's); TMPDIR is pointed into the working
+    directory in any case, because ecos leaves the SSP it unzips there.
+    ``csv_dir``: where to keep ecos's CSV (every variable of both FMUs);
+    by default it goes with the working directory.
+
+    Returns rows t_0 = 0 .. t_n (the CSV's first line is written after
+    initialization), Reals to six decimals. A binary that cannot start
+    raises VrcosimError; a run that ends with another status or short of
+    t_n raises SimulationError with ``.rows`` holding the CSV's rows.
+    """
+    executable = ecos_executable() if executable is None else Path(executable)
+    ssp = Path(ssp)
+    ssp_stop, ssp_step = read_experiment(ssp)
+    stop_time = ssp_stop if stop_time is None else float(stop_time)
+    step = ssp_step if step is None else float(step)
+    steps = int(round(stop_time / step))
+    with tempfile.TemporaryDirectory(prefix="vrcosim-ecos-") as tmp:
+        environment = {**(os.environ if env is None else env), "TMPDIR": tmp}
+        proc = _run_ecos_binary(executable, ecos_arguments(ssp, step, steps), cwd=tmp,
+                                env=environment, timeout=timeout)
+        csv_path = Path(tmp) / f"{ssp.stem}.csv"
+        rows = read_ecos_csv(csv_path, step) if csv_path.exists() else _empty_rows(0)
+        if csv_dir is not None and csv_path.exists():
+            shutil.copy(csv_path, Path(csv_dir) / csv_path.name)
+    if proc.returncode != 0 or len(rows) != steps + 1:
+        done = max(len(rows) - 1, 0)
+        exc = SimulationError(f"ecos {_exit_status(proc.returncode)} after {done} of {steps} "
+                              f"steps: {_last_line(proc)}", done * step)
+        exc.rows = rows
+        raise exc
     return rows
 
 

@@ -1,13 +1,18 @@
 """The same FMUs in other FMI tool chains (docs/TOOLCHAINS.md): the SSP
-archive under fmpy's SSP simulation and under OSP libcosim, libcosim with
-explicit connections, and the container FMU under fmpy's command line, each
-against our master's Jacobi scheme at the same communication step."""
+archive under fmpy's SSP simulation, under OSP libcosim and under the ecos
+command line, libcosim with explicit connections, and the container FMU
+under fmpy's command line, each against our master's Jacobi scheme at the
+same communication step; OMSimulator's annotation in the SSD."""
 import json
+import os
+import shutil
 import subprocess
 import sys
 import textwrap
+import warnings
 import zipfile
 from pathlib import Path
+from xml.etree import ElementTree as ET
 
 import numpy as np
 import pytest
@@ -20,7 +25,7 @@ from master.config import load_config
 from master.coupling import CONNECTIONS
 from master.cosim import run_cosim
 from master.results import COLUMNS, read_csv
-from vrcommon.errors import SimulationError
+from vrcommon.errors import SimulationError, VrcosimError
 
 pytestmark = pytest.mark.fmu
 
@@ -91,6 +96,32 @@ def test_ssp_archive_holds_both_fmus_the_connections_and_every_parameter(ssp, co
             if p.type == "Real":
                 assert float(p.value) == values[name][pname]        # exact round trip
     assert toolchains.read_experiment(ssp) == (0.2, config.simulation.dt)
+    # one name for both parameter sets: ecos applies a set by its name
+    assert {c.parameterBindings[0].parameterValues[0].name
+            for c in components.values()} == {toolchains.PARAMETER_SET}
+
+
+def omsimulator_master(ssp):
+    """The SSD's raw text and the System's first annotation, the only one
+    OMSimulator reads there."""
+    with zipfile.ZipFile(ssp) as zf:
+        raw = zf.read("SystemStructure.ssd")
+    first = ET.fromstring(raw).find("ssd:System/ssd:Annotations/ssc:Annotation", toolchains.NS)
+    return raw, first
+
+
+def test_ssd_carries_omsimulators_fixed_step_master_with_the_step(ssp, config):
+    """Checked against OMSimulator's source only: OMSimulator is not run here
+    (docs/TOOLCHAINS.md, section 8)."""
+    raw, first = omsimulator_master(ssp)
+    assert first.get("type") == "org.openmodelica"
+    master = first.find("oms:Annotations/oms:SimulationInformation/oms:FixedStepMaster",
+                        toolchains.NS)
+    assert master.get("description") == "oms-ma"
+    assert float(master.get("stepSize")) == config.simulation.dt
+    # OMSimulator (pugixml) matches the qualified names as written, prefixes included
+    assert b'<ssc:Annotation type="org.openmodelica">' in raw
+    assert b"<oms:Annotations>" in raw and b"<oms:FixedStepMaster " in raw
 
 
 def test_fmpy_parameter_set_works_around_fmpys_boolean_parsing(ssp):
@@ -128,6 +159,9 @@ def test_libcosim_with_explicit_connections_is_our_jacobi(config, fmu_dir, jacob
 def test_a_larger_communication_step_agrees_as_well(config, fmu_dir, tmp_path):
     H = 4 * config.simulation.dt
     path = toolchains.export_ssp(tmp_path / "H4.ssp", config, H, fmu_dir=fmu_dir)
+    _, first = omsimulator_master(path)
+    assert float(first.find("oms:Annotations/oms:SimulationInformation/oms:FixedStepMaster",
+                            toolchains.NS).get("stepSize")) == H
     reference, _ = run_cosim(config, "jacobi", H, 0, fmu_dir=fmu_dir)
     rows = toolchains.run_libcosim(path)
     assert len(rows) == 250
@@ -140,6 +174,116 @@ def test_libcosim_failure_names_the_time_and_keeps_the_rows(config, fmu_dir):
     with pytest.raises(SimulationError, match=r"libcosim failed at t = 0\.1584 s") as info:
         toolchains.run_libcosim(config=config.replace(v=2000.0), fmu_dir=fmu_dir)
     assert len(info.value.rows) == 792 and info.value.rows["time"][-1] == pytest.approx(0.1584)
+
+
+# -- the ecos command line (ecospy) ---------------------------------------------------------
+#: ecos writes a Real with std::to_string, six decimals: what it recorded is
+#: within half a unit of the sixth decimal of the value it had
+ECOS_CSV_ATOL = 0.5e-6
+#: on top of that the schemes may differ by what libcosim and the container
+#: reach (3.5e-13 of the column's largest value), with a margin
+ECOS_RTOL = 1e-12
+#: ecos's whole environment: no LD_PRELOAD, no virtualenv on PATH (the FMUs
+#: start the Python they were built with themselves); run_ecos adds TMPDIR
+ECOS_ENV = {"PATH": "/usr/bin:/bin"}
+
+
+def _install_debian_package(package):
+    """apt-get install ``package`` when this is root with apt-get (CI is);
+    False otherwise."""
+    if shutil.which("apt-get") is None or os.geteuid() != 0:
+        return False
+    env = {**os.environ, "DEBIAN_FRONTEND": "noninteractive"}
+    for command in (["apt-get", "update", "-qq"], ["apt-get", "install", "-y", "-qq", package]):
+        if subprocess.run(command, env=env, capture_output=True, timeout=600).returncode != 0:
+            return False
+    return True
+
+
+def _skip_loudly(reason):
+    warnings.warn(f"ecos tests skipped: {reason}")
+    pytest.skip(reason)
+
+
+@pytest.fixture(scope="module")
+def ecos():
+    """ecospy's ecos binary, made executable (its wheel installs it without
+    the execute bit), with TBB (Debian's libtbb12) installed when missing."""
+    path = toolchains.ecos_executable()
+    if not os.access(path, os.X_OK):
+        try:
+            path.chmod(path.stat().st_mode | 0o111)
+        except OSError as exc:
+            _skip_loudly(f"cannot make {path} executable: {exc}")
+    try:
+        toolchains.ecos_version(path)
+    except VrcosimError as exc:
+        if "libtbb12" not in str(exc):
+            raise
+        if not _install_debian_package("libtbb12"):
+            _skip_loudly(f"{exc}, and apt-get install libtbb12 is not possible here "
+                         "(it needs root and apt-get)")
+        toolchains.ecos_version(path)
+    return path
+
+
+@pytest.fixture(scope="module")
+def ecos_run(ecos, ssp, tmp_path_factory):
+    """The SSP under ``ecos simulate`` in a clean environment: (rows, CSV)."""
+    out = tmp_path_factory.mktemp("ecos")
+    rows = toolchains.run_ecos(ssp, env=ECOS_ENV, executable=ecos, timeout=300, csv_dir=out)
+    return rows, out / f"{Path(ssp).stem}.csv"
+
+
+def test_ecos_command_line_runs_the_ssp_as_our_jacobi(ecos_run, config, jacobi):
+    """Exit status 0 (run_ecos raises otherwise), every step recorded, and the
+    tire force and the body's acceleration our Jacobi's to the CSV's six
+    decimals."""
+    rows, _ = ecos_run
+    steps = round(config.simulation.duration / config.simulation.dt)
+    assert len(rows) == steps + 1 == len(jacobi)
+    np.testing.assert_allclose(rows["time"], jacobi["time"], rtol=0, atol=1e-12)
+    for name in ("ab", "Ft1"):
+        scale = np.abs(jacobi[name]).max()
+        assert scale > 1e3 * ECOS_CSV_ATOL              # a comparison, not round-off
+        np.testing.assert_allclose(rows[name], jacobi[name], rtol=0,
+                                   atol=ECOS_CSV_ATOL + ECOS_RTOL * scale, err_msg=name)
+
+
+def test_ecos_applies_the_parameter_set_to_both_components(ecos_run, ssp, fmus, config):
+    """Every parameter of both FMUs, as ecos read it back after
+    initialization, is the SSP's value (the plate's size included)."""
+    _, csv_path = ecos_run
+    columns = toolchains.read_ecos_columns(csv_path)
+    assert columns["pavement.NM"][0] == config.pavement.NM
+    assert columns["pavement.NN"][0] == config.pavement.NN
+    values = {p.name: float(p.value) for p in toolchains.fmpy_parameter_set(ssp).parameters}
+    checked = 0
+    for name, path in fmus.items():
+        for v in read_model_description(str(path)).modelVariables:
+            if v.causality == "parameter":
+                key = f"{name}.{v.name}"
+                assert np.isclose(columns[key][0], values[key], rtol=1e-15,
+                                  atol=ECOS_CSV_ATOL), (key, columns[key][0], values[key])
+                checked += 1
+    assert checked > 40
+
+
+def test_run_ecos_says_in_one_line_why_ecos_cannot_start(ssp, tmp_path):
+    not_executable = tmp_path / "ecos"
+    not_executable.write_text("")
+    no_tbb = tmp_path / "no_tbb"                  # what the dynamic loader says
+    no_tbb.write_text("#!/bin/sh\necho \"$0: error while loading shared libraries: "
+                      "libtbb.so.12: cannot open shared object file: No such file or "
+                      "directory\" >&2\nexit 127\n")
+    no_tbb.chmod(0o755)
+    for executable, expected in [(not_executable, r"chmod \+x"),
+                                 (no_tbb, "apt-get install libtbb12"),
+                                 (tmp_path / "missing", "pip install ecospy")]:
+        with pytest.raises(VrcosimError, match=expected) as info:
+            toolchains.run_ecos(ssp, executable=executable)
+        assert "\n" not in str(info.value)
+        assert not isinstance(info.value, SimulationError)
 
 
 # -- container FMU -----------------------------------------------------------------------------
