@@ -36,7 +36,6 @@ import ctypes
 import functools
 import dataclasses
 import math
-import pickle
 from dataclasses import dataclass
 from xml.etree.ElementTree import Element, SubElement
 
@@ -44,6 +43,7 @@ import numpy as np
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
 from pythonfmu.enums import Fmi2Status
 
+from fmu_src import state_codec
 from vrcommon.errors import SimulationError, VrcosimError
 from vrcommon.params import describe_range, field_specs, spec, validate
 
@@ -54,6 +54,9 @@ SUBSTEP_SLACK = 1e-9
 #: doStep's currentCommunicationPoint may differ from the slave's own time by
 #: this much, relative to max(|t|, H): masters that accumulate t += H drift
 TIME_SLACK = 1e-9
+#: the most sub-steps one doStep may take: a communication step longer than
+#: MAX_SUBSTEPS * step is refused (fmi2Error) instead of running for hours
+MAX_SUBSTEPS = 100_000
 
 #: SI base-unit exponents of every unit the slaves use (FMI 2.0 <BaseUnit>).
 #: None: the damper law's exponent p is a parameter, so there is no fixed base
@@ -185,6 +188,10 @@ class ModelSlave(Fmi2Slave):
         self._start_time = 0.0
         self._start_key = None
         self._initializing = False
+        # fixed parameters are locked once exitInitializationMode was called
+        self._parameters_locked = False
+        self._terminated = False
+        self._stop_time = None
         self._units = {}
         self._parameter_names = []
         for cls in self.all_parameter_classes():
@@ -292,6 +299,7 @@ class ModelSlave(Fmi2Slave):
     # -- FMI calls -----------------------------------------------------------------------
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
         self._start_time = float(start_time)
+        self._stop_time = None if stop_time is None else float(stop_time)
 
     def _build(self):
         values = tuple(getattr(self, name) for name in self._parameter_names)
@@ -316,6 +324,10 @@ class ModelSlave(Fmi2Slave):
     def exit_initialization_mode(self):
         self._start("exitInitializationMode")
         self._initializing = False
+        self._parameters_locked = True
+
+    def terminate(self):
+        self._terminated = True
 
     def get_real(self, vrs):
         # the master may read outputs in initialization mode (the coupled
@@ -338,7 +350,31 @@ class ModelSlave(Fmi2Slave):
         if outputs:
             message = f"setReal: {outputs[0]} is an output; FMI 2.0 does not let it be set"
             self._raise_to_host(SimulationError(message), message)
+        if self._refused_parameter_change("setReal", vrs):
+            return
         return super().set_real(vrs, values)
+
+    def set_integer(self, vrs, values):
+        self._check_references("setInteger", vrs)
+        if not self._refused_parameter_change("setInteger", vrs):
+            super().set_integer(vrs, values)
+
+    def set_boolean(self, vrs, values):
+        self._check_references("setBoolean", vrs)
+        if not self._refused_parameter_change("setBoolean", vrs):
+            super().set_boolean(vrs, values)
+
+    def _refused_parameter_change(self, call, vrs):
+        """Whether the call sets a fixed parameter after initialization (then
+        it is refused, and none of its values is set)."""
+        if not self._parameters_locked:
+            return False
+        fixed = [self.vars[vr].name for vr in vrs
+                 if self.vars[vr].variability == Fmi2Variability.fixed]
+        if fixed:
+            refuse(f"{call}: {fixed[0]} is a fixed parameter; it cannot change after "
+                   "exitInitializationMode (FMI 2.0); nothing was set")
+        return bool(fixed)
 
     def _check_references(self, call, vrs):
         unknown = [vr for vr in vrs if vr not in self.vars]
@@ -403,6 +439,10 @@ class ModelSlave(Fmi2Slave):
         raise (type(exc) if isinstance(exc, VrcosimError) else SimulationError)(message) from exc
 
     def do_step(self, current_time, step_size):
+        refusal = self._step_refusal(current_time, step_size)
+        if refusal is not None:
+            refuse(f"doStep(t = {current_time:.9g} s, H = {step_size:.6g} s) refused: {refusal}")
+            return False
         try:
             self._do_step(current_time, step_size)
             return True
@@ -410,6 +450,23 @@ class ModelSlave(Fmi2Slave):
             self.log(f"doStep(t = {current_time:.9g} s, H = {step_size:.6g} s) failed: "
                      f"{describe_error(exc)}", Fmi2Status.error)
             return False
+
+    def _step_refusal(self, current_time, H):
+        """Why doStep may not run at all (FMI's call order, the sub-step cap,
+        the declared stop time), or None; checked before anything changes."""
+        if self._terminated:
+            return "the FMU was terminated (fmi2Terminate); only fmi2Reset or fmi2FreeInstance may follow"
+        if self.model is None or not (math.isfinite(H) and H > 0.0):
+            return None                 # _do_step says what is wrong
+        substeps = math.ceil(H / self._step - SUBSTEP_SLACK)
+        if substeps > MAX_SUBSTEPS:
+            return (f"it would take {substeps} sub-steps of {self._step:g} s, more than the cap "
+                    f"of {MAX_SUBSTEPS} per doStep; take shorter communication steps")
+        stop = self._stop_time
+        if stop is not None and current_time + H > stop + TIME_SLACK * max(abs(stop), H):
+            return (f"it ends at {current_time + H:.9g} s, past the stop time {stop:.9g} s "
+                    "declared in fmi2SetupExperiment")
+        return None
 
     def _do_step(self, current_time, H):
         if self.model is None:
@@ -458,51 +515,113 @@ class ModelSlave(Fmi2Slave):
 
     # -- FMU state -----------------------------------------------------------------
     def _get_fmu_state(self):
-        return dict(
-            values={name: getattr(self, name) for name in self._parameter_names},
-            signals=self._signals.copy(),
-            model=None if self.model is None else self.get_model_state(),
-            prev=None if self._prev is None else self._prev.copy(),
-            clock=self._clock, failure=self._failure, start_time=self._start_time,
-            start_key=self._start_key, initializing=self._initializing)
+        # no encoding here: a master takes a state per macro step for rollback
+        return state_codec.State(
+            type(self).__name__,
+            {name: getattr(self, name) for name in self._parameter_names},
+            dict(signals=self._signals.copy(),
+                 model=None if self.model is None else self.get_model_state(),
+                 prev=None if self._prev is None else self._prev.copy(),
+                 clock=self._clock, failure=self._failure, start_time=self._start_time,
+                 start_key=self._start_key, initializing=self._initializing))
 
     def _set_fmu_state(self, state):
         try:
             self._restore(state)
+        except state_codec.StateError as exc:
+            refuse(f"setFMUstate: {exc}")
         except Exception as exc:
             self._raise_to_host(exc, f"setFMUstate failed: {describe_error(exc)}")
 
     def _restore(self, state):
-        if "error" in state:
-            raise SimulationError(state["error"])
-        for name, value in state["values"].items():
-            setattr(self, name, value)
-        self._signals[:] = state["signals"]
-        if state["model"] is None:
+        """Check ``state`` whole against this instance, then apply it; one that
+        does not fit raises StateError and leaves the instance as it was."""
+        if state is None:
+            raise state_codec.StateError("there is no state (its deserialization was refused)")
+        # any 3-tuple: with two FMUs in a process, the other's State class may
+        # come from its own copy of state_codec
+        if not (isinstance(state, tuple) and len(state) == 3):
+            raise state_codec.StateError("not an FMU state of vrcosim")
+        fmu, parameters, tree = state
+        state_codec.check_fmu(fmu, type(self).__name__)
+        if not isinstance(parameters, dict):
+            raise state_codec.StateError("the state's parameters are not a dictionary")
+        here = {name: getattr(self, name) for name in self._parameter_names}
+        # fixed parameters cannot change after initialization: they are checked,
+        # never set
+        state_codec.check_parameters(parameters, here)
+        # what may be built below (the model, the layout cache) is undone with
+        # the rest of the instance's attributes if the state is refused
+        saved = dict(vars(self))
+        try:
+            model_layout = type(None)
+            if isinstance(tree, dict) and tree.get("model") is not None:
+                try:
+                    self._build()
+                except Exception as exc:
+                    raise state_codec.StateError(
+                        "the model cannot be built from this instance's parameters: "
+                        f"{describe_error(exc)}") from exc
+                # the layout of the built model's state, kept per model: taking
+                # a model state copies every modal array
+                built, model_layout = getattr(self, "_model_state_layout", (None, None))
+                if built is not self.model:
+                    model_layout = state_codec.layout(self.get_model_state())
+                    self._model_state_layout = (self.model, model_layout)
+            Array, Maybe = state_codec.Array, state_codec.Maybe
+            state_codec.check_layout(tree, dict(
+                signals=Array("float64", self._signals.shape), model=model_layout,
+                prev=Maybe(Array("float64", (len(self.inputs), TIRES))),
+                clock=(float, int, Maybe(float)), failure=Maybe(str), start_time=float,
+                start_key=Maybe(tuple), initializing=bool), "state")
+            t_base, n, h = tree["clock"]
+            if not (math.isfinite(t_base) and n >= 0 and
+                    (n == 0 if h is None else math.isfinite(h) and h > 0.0)):
+                raise state_codec.StateError(
+                    f"state.clock {tree['clock']!r} is not (t_base, n, h): t_base finite, "
+                    "n >= 0, h > 0 (or None with n = 0)")
+            state_codec.check_finite(tree["start_time"], "state.start_time")
+            if tree["model"] is not None and tree["prev"] is None:
+                raise state_codec.StateError("state.prev is None, but the model has started")
+            # inputs as read by a step (or the start), which refuses non-finite ones
+            state_codec.check_finite(tree["prev"], "state.prev")
+            if tree["failure"] is None:
+                # every step checks its outputs and model state; only a failed one
+                # may leave them non-finite (the inputs are the host's to set)
+                state_codec.check_finite(tree["signals"][self._input_count:], "state.outputs")
+                state_codec.check_finite(tree["model"], "state.model")
+        except BaseException:
+            vars(self).clear()
+            vars(self).update(saved)
+            raise
+        self._signals[:] = tree["signals"]
+        if tree["model"] is None:
             self.model = None
         else:
-            self._build()
-            self.set_model_state(state["model"])
-        self._prev = None if state["prev"] is None else np.array(state["prev"], dtype=float)
-        self._clock = tuple(state["clock"])
-        self._failure = state["failure"]
-        self._start_time = state["start_time"]
-        self._start_key = state["start_key"]
-        self._initializing = state["initializing"]
+            self.set_model_state(tree["model"])
+        self._prev = None if tree["prev"] is None else tree["prev"].copy()
+        self._clock = tree["clock"]
+        self._failure = tree["failure"]
+        self._start_time = tree["start_time"]
+        self._start_key = tree["start_key"]
+        self._initializing = tree["initializing"]
 
     @staticmethod
     def _fmu_state_to_bytes(state):
-        # numpy arrays: pythonfmu's default JSON encoding cannot hold them
-        return pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL)
+        if state is None:
+            refuse("serializeFMUstate: there is no state (its deserialization was refused)")
+            return b""
+        return state_codec.encode(*state)
 
-    @staticmethod
-    def _fmu_state_from_bytes(data):
-        # raising here would hit pythonfmu's error path without the instance
-        # at hand (see _raise_to_host): setFMUstate reports a bad state instead
+    @classmethod
+    def _fmu_state_from_bytes(cls, data):
+        # pythonfmu calls this on the class, so the instance's parameters are
+        # compared when the state is set (_restore)
         try:
-            return pickle.loads(data)
-        except Exception as exc:
-            return {"error": f"the serialized FMU state cannot be read: {describe_error(exc)}"}
+            return state_codec.decode(data, cls.__name__)
+        except state_codec.StateError as exc:
+            refuse(f"deSerializeFMUstate: {exc}")
+            return None
 
     # -- hooks ---------------------------------------------------------------------
     def check_inputs(self, u):

@@ -32,7 +32,7 @@ DEFAULT_DIR = "build/fmus"
 FMUS = {"Vehicle": ("vehicle_slave.py", "vehicle_fmu"),
         "Pavement": ("pavement_slave.py", "pavement_fmu")}
 #: the part of fmu_src an FMU needs besides its script
-ADAPTER_FILES = ("__init__.py", "common.py")
+ADAPTER_FILES = ("__init__.py", "common.py", "state_codec.py")
 _IGNORE = shutil.ignore_patterns("__pycache__", "*.pyc")
 NATIVE = ROOT / "fmu_src" / "native"
 LOADER_SOURCE = NATIVE / "fmu_loader.c"

@@ -80,3 +80,22 @@ class Instance:
             pass
         self.fmu.freeInstance()
         self.fmu = None
+
+
+def drive(inst, name, t0, steps, H):
+    """Step with smoothly varying inputs (values at the end of each step);
+    returns the outputs after every step."""
+    out = []
+    for n in range(steps):
+        t = t0 + (n + 1) * H
+        if name == "vehicle":
+            zc = 0.004 * np.sin(7.0 * t + np.arange(4))
+            inst.set_inputs("zc", zc)
+            inst.set_inputs("vzc", 0.028 * np.cos(7.0 * t + np.arange(4)))
+        else:
+            inst.set_inputs("Ft", 3e4 * (1.0 + np.sin(9.0 * t + np.arange(4))))
+            inst.set_inputs("xt", np.array([283.29, 278.52, 283.29, 278.52]) + 10.0 * t)
+            inst.set_inputs("vxt", np.full(4, 10.0))
+        inst.fmu.doStep(t0 + n * H, H)
+        out.append(inst.outputs())
+    return np.array(out)

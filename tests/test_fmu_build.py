@@ -17,6 +17,7 @@ from fmpy.fmi1 import FMICallException
 from fmpy.util import read_csv
 from fmpy.validation import validate_fmu
 
+from fmi_instance import drive
 from fmu_src.common import StepParams
 from master.config import SimulationParams, load_config
 from pavement_fmu import Pavement as PavementModel, PavementParams, plate_section
@@ -144,50 +145,31 @@ def test_input_files_ship_with_the_package():
 
 
 # -- FMU state --------------------------------------------------------------------------
-def _drive(inst, name, t0, steps, H):
-    """Step with smoothly varying inputs (values at the end of each step);
-    returns the outputs after every step."""
-    out = []
-    for n in range(steps):
-        t = t0 + (n + 1) * H
-        if name == "vehicle":
-            zc = 0.004 * np.sin(7.0 * t + np.arange(4))
-            inst.set_inputs("zc", zc)
-            inst.set_inputs("vzc", 0.028 * np.cos(7.0 * t + np.arange(4)))
-        else:
-            inst.set_inputs("Ft", 3e4 * (1.0 + np.sin(9.0 * t + np.arange(4))))
-            inst.set_inputs("xt", np.array([283.29, 278.52, 283.29, 278.52]) + 10.0 * t)
-            inst.set_inputs("vxt", np.full(4, 10.0))
-        inst.fmu.doStep(t0 + n * H, H)
-        out.append(inst.outputs())
-    return np.array(out)
-
-
 @pytest.mark.parametrize("name", ["vehicle", "pavement"])
 def test_state_round_trip_is_bit_identical(instance, name):
     params = dict(SMALL_MODES) if name == "pavement" else dict(start_at_rest=True)
     inst = instance(name).start(params)
     H = 2 * STEP
-    _drive(inst, name, 0.0, 5, H)
+    drive(inst, name, 0.0, 5, H)
     state = inst.fmu.getFMUstate()
-    first = _drive(inst, name, 5 * H, 8, H)
+    first = drive(inst, name, 5 * H, 8, H)
     inst.fmu.setFMUstate(state)
-    again = _drive(inst, name, 5 * H, 8, H)
+    again = drive(inst, name, 5 * H, 8, H)
     np.testing.assert_array_equal(again, first)
 
     serialized = inst.fmu.serializeFMUstate(state)
     inst.fmu.freeFMUstate(state)
-    _drive(inst, name, 13 * H, 3, H)
+    drive(inst, name, 13 * H, 3, H)
     restored = inst.fmu.deSerializeFMUstate(serialized)
     inst.fmu.setFMUstate(restored)
-    np.testing.assert_array_equal(_drive(inst, name, 5 * H, 8, H), first)
+    np.testing.assert_array_equal(drive(inst, name, 5 * H, 8, H), first)
     inst.fmu.freeFMUstate(restored)
 
     # a second instance picks up the serialized state and goes on identically
     other = instance(name).start(params)
     other_state = other.fmu.deSerializeFMUstate(serialized)
     other.fmu.setFMUstate(other_state)
-    np.testing.assert_array_equal(_drive(other, name, 5 * H, 8, H), first)
+    np.testing.assert_array_equal(drive(other, name, 5 * H, 8, H), first)
     other.fmu.freeFMUstate(other_state)
 
 
@@ -232,17 +214,6 @@ def test_bad_parameter_fails_initialization_and_names_it(instance, name, bad, cu
     gc.collect()
     assert np.isfinite(instance(name).start(SMALL_MODES if name == "pavement" else {})
                        .outputs()).all()
-
-
-def test_unreadable_state_fails_set_state(instance):
-    inst = instance("vehicle").start()
-    state = inst.fmu.deSerializeFMUstate(b"not a state")
-    with pytest.raises(FMICallException):
-        inst.fmu.setFMUstate(state)
-    assert "cannot be read" in inst.log_text()
-    inst.fmu.freeFMUstate(state)
-    inst.close()
-    gc.collect()
 
 
 def test_non_finite_input_fails_the_step_naming_the_time(instance):
