@@ -19,18 +19,18 @@ parameter or an input changed.
 
 Errors: doStep never raises (pythonfmu 0.7.0 turns any Python exception into
 fmi2Fatal): it logs the time and the cause at fmi2Error and returns
-fmi2Discard. exitInitializationMode (and an output read in initialization
-mode, and setFMUstate) ignore a return value in pythonfmu 0.7.0, so a failure
-there is an exception, returned as fmi2Fatal with the exception's message in
-the log; see ModelSlave._raise_to_host for what keeps the host alive after it.
-fmi2Error cannot be had there: pythonfmu's C++ side calls these methods as
-void functions and turns any Python exception into a cppfmu::FatalError,
-which its fmi2ExitInitializationMode returns as fmi2Fatal (fmi2Error is
-returned only for a C++ exception of another type, which Python code cannot
-raise); doStep's False is its only non-fatal failure, fmi2Discard.
-pythonfmu 0.7.0 forwards log messages only to an instance created with
-loggingOn = true. A successful start logs, at fmi2OK, the sub-step and the
-largest stable step.
+fmi2Discard. A call that FMI does not allow (a fixed parameter set after
+initialization, doStep after terminate, past the declared stop time or
+beyond MAX_SUBSTEPS sub-steps, a state that is not this instance's) is
+refused with ``refuse``: nothing changes and the FMU's loader
+(fmu_src/native/fmu_loader.c) returns fmi2Error with the message.
+exitInitializationMode (and an output read in initialization mode) ignore a
+return value in pythonfmu 0.7.0, so a failure there is an exception, returned
+as fmi2Fatal with the exception's message in the log; see
+ModelSlave._raise_to_host for what keeps the host alive after it. The loader
+forwards errors and warnings to the host whether or not logging is on, the
+rest only with loggingOn = true. A successful start logs, at fmi2OK, the
+sub-step and the largest stable step.
 """
 import ctypes
 import functools

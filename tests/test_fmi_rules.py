@@ -90,3 +90,12 @@ def test_a_step_past_the_declared_stop_time_is_refused(instance):
     status = inst.failing("doStep", 2 * STEP, STEP)
     assert status == FMI2_ERROR
     assert "past the stop time" in inst.log_text()
+
+
+def test_a_null_state_is_refused_by_the_loader(instance):
+    """What a refused fmi2DeSerializeFMUstate leaves the host is NULL; passed
+    on, it is refused, not handed to pythonfmu as a Python object."""
+    inst, twin = started_pavement(instance), started_pavement(instance)
+    assert inst.failing("setFMUstate", None) == FMI2_ERROR
+    assert "the FMU state is NULL" in inst.log_text()
+    assert np.array_equal(step_outputs(inst), step_outputs(twin))

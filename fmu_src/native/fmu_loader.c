@@ -766,12 +766,50 @@ FORWARD(fmi2Status, fmi2SetBoolean, (fmi2Component c, const fmi2ValueReference v
 FORWARD(fmi2Status, fmi2SetString, (fmi2Component c, const fmi2ValueReference vr[], size_t n,
         const fmi2String value[]), vr, n, value)
 FORWARD(fmi2Status, fmi2GetFMUstate, (fmi2Component c, fmi2FMUstate *state), state)
-FORWARD(fmi2Status, fmi2SetFMUstate, (fmi2Component c, fmi2FMUstate state), state)
-FORWARD(fmi2Status, fmi2FreeFMUstate, (fmi2Component c, fmi2FMUstate *state), state)
-FORWARD(fmi2Status, fmi2SerializedFMUstateSize, (fmi2Component c, fmi2FMUstate state,
-        size_t *size), state, size)
-FORWARD(fmi2Status, fmi2SerializeFMUstate, (fmi2Component c, fmi2FMUstate state,
-        fmi2Byte bytes[], size_t size), state, bytes, size)
+
+/* pythonfmu takes a state pointer for a Python object: NULL (what a refused
+ * deserialization leaves, or a host's own mistake) must not reach it. */
+static int refuse_null_state(Instance *self, const char *call, const void *state)
+{
+    if (state)
+        return 0;
+    if (self->host.logger)
+        host_log(&self->host, self->instance_name, fmi2Error, "logStatusError",
+                 call);
+    return 1;
+}
+
+#define FORWARD_STATE(name, params, ...)                                   \
+    EXPORT fmi2Status name params                                         \
+    {                                                                     \
+        Instance *self = (Instance *)c;                                   \
+        if (!self)                                                        \
+            return fmi2Error;                                             \
+        if (refuse_null_state(self, #name ": the FMU state is NULL", state)) \
+            return fmi2Error;                                             \
+        channel->take(NULL, 0);                                           \
+        return finish(self, slave.name(self->inner, __VA_ARGS__));        \
+    }
+
+FORWARD_STATE(fmi2SetFMUstate, (fmi2Component c, fmi2FMUstate state), state)
+FORWARD_STATE(fmi2SerializedFMUstateSize, (fmi2Component c, fmi2FMUstate state,
+              size_t *size), state, size)
+FORWARD_STATE(fmi2SerializeFMUstate, (fmi2Component c, fmi2FMUstate state,
+              fmi2Byte bytes[], size_t size), state, bytes, size)
+
+/* Freeing no state is nothing to do (FMI 2.0 sets *state to NULL). */
+EXPORT fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state)
+{
+    Instance *self = (Instance *)c;
+    if (!self)
+        return fmi2Error;
+    if (!state || !*state)
+        return fmi2OK;
+    channel->take(NULL, 0);
+    fmi2Status status = finish(self, slave.fmi2FreeFMUstate(self->inner, state));
+    *state = NULL;
+    return status;
+}
 FORWARD(fmi2Status, fmi2GetDirectionalDerivative, (fmi2Component c,
         const fmi2ValueReference unknown[], size_t nu, const fmi2ValueReference known[],
         size_t nk, const fmi2Real dv_known[], fmi2Real dv_unknown[]), unknown, nu, known, nk,

@@ -2,9 +2,9 @@
  * unzipped FMU's binary with dlopen, as a C/C++ tool chain does, with nothing
  * of Python in the process.
  *
- *   fmi_host UNZIPDIR MODEL STEPS H [i:VR=VALUE | r:VR=VALUE | o:VR] ...
+ *   fmi_host UNZIPDIR MODEL STEPS H [i:VR=VALUE | r:VR=VALUE | b:VR=0|1 | o:VR] ...
  *
- * i: / r: set an Integer / Real parameter before initialization; o: reads a
+ * i: / r: / b: set an Integer / Real / Boolean parameter before initialization; o: reads a
  * Real after every step. Prints "t,value,value..." per step on stdout and the
  * FMU's log on stderr; exits 0 when every call returned fmi2OK. */
 #include <dlfcn.h>
@@ -57,7 +57,7 @@ static void *symbol(void *lib, const char *name)
 int main(int argc, char **argv)
 {
     if (argc < 5) {
-        fprintf(stderr, "usage: fmi_host UNZIPDIR MODEL STEPS H [i:VR=V|r:VR=V|o:VR]...\n");
+        fprintf(stderr, "usage: fmi_host UNZIPDIR MODEL STEPS H [i:VR=V|r:VR=V|b:VR=0|1|o:VR]...\n");
         return 2;
     }
     const char *dir = argv[1], *model = argv[2];
@@ -79,6 +79,8 @@ int main(int argc, char **argv)
     int (*set_real)(Component, const unsigned *, size_t, const double *) = symbol(lib, "fmi2SetReal");
     int (*set_integer)(Component, const unsigned *, size_t, const int *) =
         symbol(lib, "fmi2SetInteger");
+    int (*set_boolean)(Component, const unsigned *, size_t, const int *) =
+        symbol(lib, "fmi2SetBoolean");
     int (*get_real)(Component, const unsigned *, size_t, double *) = symbol(lib, "fmi2GetReal");
     int (*do_step)(Component, double, double, int) = symbol(lib, "fmi2DoStep");
     int (*terminate)(Component) = symbol(lib, "fmi2Terminate");
@@ -99,6 +101,9 @@ int main(int argc, char **argv)
         if (argv[i][0] == 'i' && value) {
             int v = atoi(value + 1);
             CHECK(set_integer(c, &vr, 1, &v));
+        } else if (argv[i][0] == 'b' && value) {
+            int v = atoi(value + 1) != 0;
+            CHECK(set_boolean(c, &vr, 1, &v));
         } else if (argv[i][0] == 'r' && value) {
             double v = atof(value + 1);
             CHECK(set_real(c, &vr, 1, &v));
