@@ -47,20 +47,14 @@ class Pavement(Fmi2Slave):
     """The pavement FMU; see the module docstring."""
 
     parameter_classes = (PavementParams,)
-    # Standalone default: the numpy path. A process that JIT-compiles the
-    # numba kernel inside this FMU and then exits (fmpy's command line) was
-    # seen to abort at exit with glibc's "corrupted double-linked list", after
-    # its results were written, in about 1 run in 4 with a cold numba cache
-    # (never with the numpy path, in 30 runs). What is known (gdb, and runs
-    # counted, 2026-12): the heap is found corrupted by libgfortran's exit
-    # handler; numba's bounds checking finds no out-of-bounds access in the
-    # kernels; it needs numba and scipy to be first imported inside the FMU's
-    # calls and the kernels compiled there: with numba or scipy imported by
-    # the host before it loads the FMU, 0 aborts in 12 runs each (6 in 16
-    # without, the same harness), and 0 in 12 under fmpy's command line
-    # started that way (README). The cause inside pythonfmu / numba is not
-    # found. vrcosim's master imports both before it loads the FMU and sets
-    # fast_kernel from its configuration (true).
+    # Standalone default: the numpy path. A Python host that compiles the
+    # numba kernels inside this FMU and then finalizes its interpreter at
+    # exit (fmpy's command line) aborts after its results are written with
+    # glibc's "corrupted double-linked list" in about 1 run in 4 (5 of 20,
+    # 2026-12-15); a C host, where the FMU's loader never finalizes the
+    # interpreter, did not (0 of 8). docs/PERFORMANCE.md has the counts; the
+    # cause is not found. vrcosim's master sets fast_kernel from its
+    # configuration (true).
     parameter_defaults = {"fast_kernel": False}
     inputs = (
         Signal("Ft", "N", "force of tire {i} ({tire}) on the pavement, down positive"),

@@ -1,9 +1,12 @@
 """``vrcosim``: command-line front end. Each subcommand maps to a library
 function of the same name and arguments; the library works without it.
 
-A user error (bad parameter, bad file, failed run) prints one line
-``vrcosim: error: ...`` and exits with status 2 (1 for a run that failed
-part-way); ``--debug`` shows the traceback instead.
+A user error (bad parameter, bad file, an ``--out`` that cannot be
+written) prints one line ``vrcosim: error: ...`` and exits with status 2, a
+run that failed part-way with status 1, one stopped by Ctrl-C or SIGTERM
+with 130 or 143 (master.interrupts); ``--debug`` shows the traceback
+instead. ``reference`` and ``run`` keep the rows of a run that stopped
+early (README, "Command line").
 """
 import argparse
 import json
@@ -36,22 +39,86 @@ def _config(args):
     return load_config(args.config, overrides)
 
 
-def _report(args, rows, summary, label):
-    from .results import write_csv
-    if args.out:
-        write_csv(args.out, rows)
+def _report(args, summary, label):
     print(f"{label}: MA1 = {summary['MA1']:.6g} m/s^2, MZr = {summary['MZr']:.6g} mm "
           f"({summary.get('modes', '?')} modes, wall {summary['wall_s']:.2f} s)")
     if args.json:
         print(json.dumps(summary))
 
 
+def _recorded_run(args, run, fallback):
+    """``run(sink)`` -> (rows, summary) with its rows streamed to ``--out``.
+
+    The path is checked before the run (one line, status 2). Whatever ends
+    the run, the rows recorded so far are kept as a complete CSV under the
+    final name (without ``--out``, a failed or interrupted run's rows go to
+    ``fallback``), and the exception is re-raised with one line saying
+    where they are. A write failure is reported beside the run's outcome,
+    never instead of it. Returns (summary, write failure or None).
+    """
+    from . import interrupts
+    from .results import CsvStream
+    sink = CsvStream(args.out) if args.out else None
+    try:
+        _, summary = run(sink)
+        with interrupts.deferred():         # a signal now must not cut the rename short
+            if sink is not None:
+                sink.close()
+    except BaseException as exc:
+        with interrupts.deferred():
+            kept = _keep_rows(exc, sink, fallback)
+        if kept is not None and isinstance(exc, (SimulationError, interrupts.Interrupted)):
+            count, last_time, path, failure = kept
+            if isinstance(exc, SimulationError):
+                where = f"written to {path}" if failure is None else f"but not written: {failure}"
+                exc.args = (f"{exc.args[0]} ({count} rows recorded up to t = {last_time:.6g} s "
+                            f"{where})",)
+            else:
+                exc.time = last_time
+                exc.note = (f"{count} rows written to {path}" if failure is None else
+                            f"{count} rows recorded but not written: {failure}")
+        raise
+    return summary, (sink.describe_error() if sink is not None and sink.error else None)
+
+
+def _keep_rows(exc, sink, fallback):
+    """Keep the rows of a run that ``exc`` stopped: (how many, time of the
+    last one, the file, why they could not be written or None), or None
+    when there were none."""
+    from .results import CsvStream
+    rows = getattr(exc, "rows", None)
+    if sink is None:
+        if rows is None or not len(rows):
+            return None
+        try:
+            sink = CsvStream(fallback)
+        except ConfigError as error:
+            return len(rows), float(rows["time"][-1]), None, str(error)
+        sink.write(rows.view((float, len(rows.dtype.names))).reshape(len(rows), -1))
+    if not sink.rows and sink.error is None:
+        sink.discard()                      # nothing recorded: no file
+        return None
+    path = sink.close()
+    if sink.error is None:
+        return sink.rows, sink.last_time, path, None
+    if rows is None or not len(rows):
+        return None
+    return len(rows), float(rows["time"][-1]), None, sink.describe_error()
+
+
+def _report_unwritten_rows(message):
+    print(f"vrcosim: error: the run finished but its rows were not written: {message}",
+          file=sys.stderr)
+    return 1
+
+
 def cmd_reference(args):
     from .reference import run_reference
     config = _config(args)
-    rows, summary = run_reference(config)
-    _report(args, rows, summary, "reference")
-    return 0
+    summary, write_failure = _recorded_run(
+        args, lambda sink: run_reference(config, sink=sink), "reference-partial.csv")
+    _report(args, summary, "reference")
+    return _report_unwritten_rows(write_failure) if write_failure else 0
 
 
 def _cosim_options(args):
@@ -67,22 +134,14 @@ def _cosim_options(args):
 
 def cmd_run(args):
     from .cosim import run_cosim
-    from .results import write_csv
     config = _config(args)
-    try:
-        rows, summary = run_cosim(config, args.algorithm, args.step, args.extrapolation,
-                                  fmu_dir=args.fmu_dir, **_cosim_options(args))
-    except SimulationError as exc:
-        partial = getattr(exc, "rows", None)
-        if partial is not None and len(partial):
-            path = args.out or "cosim-partial.csv"
-            write_csv(path, partial)
-            exc.args = (f"{exc.args[0]} ({len(partial)} rows recorded up to "
-                        f"t = {partial['time'][-1]:.6g} s written to {path})",)
-        raise
-    _report(args, rows, summary, f"co-simulation ({summary['algorithm']}, H = "
-                                 f"{summary['step']:g} s)")
-    return 0
+    summary, write_failure = _recorded_run(
+        args, lambda sink: run_cosim(config, args.algorithm, args.step, args.extrapolation,
+                                     fmu_dir=args.fmu_dir, sink=sink, **_cosim_options(args)),
+        "cosim-partial.csv")
+    _report(args, summary, f"co-simulation ({summary['algorithm']}, H = "
+                           f"{summary['step']:g} s)")
+    return _report_unwritten_rows(write_failure) if write_failure else 0
 
 
 def cmd_compare(args):
@@ -184,6 +243,9 @@ def main(argv=None):
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.debug else logging.WARNING,
                         format="%(levelname)s %(name)s: %(message)s")
+    if args.command in ("reference", "run"):
+        from . import interrupts
+        interrupts.install()
     try:
         return COMMANDS[args.command](args)
     except (ParameterError, ConfigError) as exc:
@@ -202,9 +264,14 @@ def main(argv=None):
             raise
         print(f"vrcosim: error: {exc}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
-        print("vrcosim: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:
+        from .interrupts import Interrupted
+        if not isinstance(exc, Interrupted):
+            print("vrcosim: interrupted", file=sys.stderr)
+            return 130
+        note = getattr(exc, "note", None)
+        print(f"vrcosim: {exc.describe()}" + (f"; {note}" if note else ""), file=sys.stderr)
+        return exc.exit_status
 
 
 if __name__ == "__main__":

@@ -22,6 +22,7 @@ import numpy as np
 from vrcommon.errors import ParameterError, SimulationError
 from vehicle_fmu import Vehicle
 from pavement_fmu import Pavement, RoadProfile
+from . import interrupts
 from .algorithms import make_algorithm
 from .config import step_count
 from .coupling import CONNECTIONS, FORCES, PAVEMENT_TO_VEHICLE, POSITIONS, consistent_start
@@ -147,7 +148,7 @@ def close_slaves(slaves):
 
 
 def run_cosim(config, algorithm="jacobi", step=None, extrapolation=None, fmu_dir=None,
-              observer=None, start="loop", **options):
+              observer=None, start="loop", sink=None, **options):
     """Co-simulate the configured system.
 
     Parameters
@@ -157,11 +158,15 @@ def run_cosim(config, algorithm="jacobi", step=None, extrapolation=None, fmu_dir
     step : communication step H (s); default config.simulation.dt
     extrapolation : 0, 1 or 2 (default 0; the iterative scheme's first guess: 1)
     start : 'loop', 'generic' or 'fmpy-ssp' (module docstring)
+    sink : master.results.CsvStream the recorded rows are streamed to
+        (with the default observer)
     options : passed to the algorithm (order, tolerance, max_iterations)
 
     Returns (rows, summary) like run_reference, the summary with
     ``algorithm``, ``step``, ``extrapolation`` and the largest iteration count.
-    A failure raises SimulationError with ``.rows`` holding what was recorded.
+    A failure raises SimulationError, an interruption (master.interrupts)
+    Interrupted, with ``.rows`` holding what was recorded, all handed to the
+    sink; the FMUs are freed and their unpacked copies removed either way.
     """
     sim = config.simulation
     step = sim.dt if step is None else float(step)
@@ -173,29 +178,34 @@ def run_cosim(config, algorithm="jacobi", step=None, extrapolation=None, fmu_dir
     from .build import ensure_fmus
     paths = ensure_fmus(fmu_dir)  # a build on demand is not part of the run's wall time
     wall0 = _time.perf_counter()
-    observer = observer if observer is not None else RecordingObserver(steps + 1)
+    observer = observer if observer is not None else RecordingObserver(steps + 1, sink)
     values = fmu_parameters(config)
     inputs = None if start == "loop" else start_inputs(config, values[0])
-    slaves = open_slaves(config, paths, values)
     max_iterations = 1
-    try:
-        alg = make_algorithm(algorithm, slaves, CONNECTIONS, step, extrapolation,
-                             observed=observer.outputs, **options)
-        initialize(slaves, start, inputs)
-        alg.initialize()
-        if start == "fmpy-ssp":
-            for extrapolator in alg.extrapolators.values():
-                extrapolator.set_state([np.zeros_like(extrapolator.history[0])])
-        observer.observe(0.0, alg.latest)
-        for n in range(steps):
-            report = alg.do_step(n)
-            max_iterations = max(max_iterations, report.iterations)
-            observer.observe(alg.time(n + 1), alg.latest)
-    except SimulationError as exc:
-        exc.rows = observer.rows()
-        raise
-    finally:
-        close_slaves(slaves)
+    # the FMUs' own checks report a diverging state (one message naming the
+    # output); numpy's warnings on the way there would only repeat it
+    with interrupts.deferred(), np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        slaves = open_slaves(config, paths, values)
+        try:
+            alg = make_algorithm(algorithm, slaves, CONNECTIONS, step, extrapolation,
+                                 observed=observer.outputs, **options)
+            initialize(slaves, start, inputs)
+            alg.initialize()
+            if start == "fmpy-ssp":
+                for extrapolator in alg.extrapolators.values():
+                    extrapolator.set_state([np.zeros_like(extrapolator.history[0])])
+            observer.observe(0.0, alg.latest)
+            for n in range(steps):
+                interrupts.check()
+                report = alg.do_step(n)
+                max_iterations = max(max_iterations, report.iterations)
+                observer.observe(alg.time(n + 1), alg.latest)
+        except (SimulationError, interrupts.Interrupted) as exc:
+            exc.rows = observer.rows()
+            raise
+        finally:
+            observer.drain()
+            close_slaves(slaves)
     rows = observer.rows()
     summary = dict(responses(rows, sim.run_in), wall_s=_time.perf_counter() - wall0,
                    algorithm=algorithm, step=step,

@@ -19,8 +19,8 @@ class RecordingObserver:
     without a lookup per column).
     """
 
-    def __init__(self, capacity):
-        self.recorder = Recorder(capacity)
+    def __init__(self, capacity, sink=None):
+        self.recorder = Recorder(capacity, sink)
         self.outputs = {src: [c for c in COLUMNS[1:] if COLUMN_SOURCE[c] == src]
                         for src in ("vehicle", "pavement")}
         self._layout = self._gather = None
@@ -46,3 +46,7 @@ class RecordingObserver:
 
     def rows(self):
         return self.recorder.rows()
+
+    def drain(self):
+        """Hand every recorded row to the sink (master.results.Recorder)."""
+        self.recorder.drain()

@@ -16,6 +16,7 @@ from vrcommon.errors import SimulationError
 from vrcommon.integrators import check_stable_step
 from vehicle_fmu import Vehicle
 from pavement_fmu import Pavement
+from . import interrupts
 from .config import step_count
 from .coupling import consistent_start
 from .results import Recorder, responses
@@ -111,22 +112,35 @@ class ReferenceSolver:
                              *self.w, *self.zc])
 
 
-def run_reference(config, recorder=None):
+def run_reference(config, recorder=None, sink=None):
     """Run the reference solver over config.simulation.duration.
 
     Returns (rows, summary) with the structured result array and a dict with
-    MA1 (m/s^2), MZr (mm), wall_s, steps, modes. On a failure the rows
-    recorded so far are kept in ``recorder`` and the error is re-raised.
+    MA1 (m/s^2), MZr (mm), wall_s, steps, modes. ``sink``: a
+    master.results.CsvStream the rows are streamed to (with a new recorder).
+    On a failure or an interruption (master.interrupts) the exception gets
+    ``.rows``, the rows recorded so far, all handed to the sink, and is
+    re-raised.
     """
     sim = config.simulation
     steps = step_count(sim.duration, sim.dt)
     wall0 = _time.perf_counter()
     solver = ReferenceSolver(config)
-    recorder = recorder if recorder is not None else Recorder(steps + 1)
-    solver.record(recorder)
-    for _ in range(steps):
-        solver.step()
-        solver.record(recorder)
+    recorder = recorder if recorder is not None else Recorder(steps + 1, sink)
+    # a diverging state overflows before step() sees it is not finite: the
+    # SimulationError says so once, instead of a numpy warning per operation
+    with interrupts.deferred(), np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        try:
+            solver.record(recorder)
+            for _ in range(steps):
+                interrupts.check()
+                solver.step()
+                solver.record(recorder)
+        except (SimulationError, interrupts.Interrupted) as exc:
+            exc.rows = recorder.rows()
+            raise
+        finally:
+            recorder.drain()
     wall = _time.perf_counter() - wall0
     rows = recorder.rows()
     summary = dict(responses(rows, sim.run_in), wall_s=wall, steps=steps,

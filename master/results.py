@@ -2,7 +2,13 @@
 two responses, and CSV output. Shared by the reference solver and the
 co-simulation observer, so both write the same columns.
 """
+import os
+import time as _time
+from pathlib import Path
+
 import numpy as np
+
+from vrcommon.errors import ConfigError
 
 TIRES = range(1, 5)
 #: recorded columns, in order; units in COLUMN_UNITS
@@ -15,13 +21,19 @@ DTYPE = np.dtype([(name, float) for name in COLUMNS])
 
 
 class Recorder:
-    """Preallocated rows of COLUMNS; ``rows()`` returns what is filled so far."""
+    """Preallocated rows of COLUMNS; ``rows()`` returns what is filled so far.
 
-    def __init__(self, capacity):
+    ``sink`` (a :class:`CsvStream`, optional) gets the rows in blocks as they
+    are recorded: once ``sink.due()`` says so, and at every ``drain()``.
+    """
+
+    def __init__(self, capacity, sink=None):
         self.data = np.zeros(capacity, dtype=DTYPE)
         #: the same memory as a (capacity, len(COLUMNS)) float table
         self._table = self.data.view(float).reshape(capacity, len(COLUMNS))
         self.count = 0
+        self.sink = sink
+        self._drained = 0
 
     def append(self, **values):
         row = self.data[self.count]
@@ -33,6 +45,14 @@ class Recorder:
         """Append a full row given as a float sequence in COLUMNS order."""
         self._table[self.count] = row
         self.count += 1
+        if self.sink is not None and self.sink.due(self.count - self._drained):
+            self.drain()
+
+    def drain(self):
+        """Hand the rows recorded since the last drain to the sink."""
+        if self.sink is not None and self.count > self._drained:
+            self.sink.write(self._table[self._drained:self.count])
+            self._drained = self.count
 
     def rows(self):
         return self.data[:self.count]
@@ -52,12 +72,123 @@ def responses(result, run_in=0.0):
     return dict(MA1=float(np.max(np.abs(window["ab"]))), MZr=float(np.max(np.abs(w)) * 1e3))
 
 
+class CsvStream:
+    """CSV of COLUMNS written block by block while a run goes on.
+
+    The rows go to ``<path>.partial`` in the same folder, which ``close()``
+    renames to ``path``: a reader never finds a half-written file under the
+    final name, and a run that stops early still leaves every row it
+    handed over (whole rows only, "%.17g" so they read back bitwise equal).
+    A ``path`` that exists and is not a regular file (/dev/null, a pipe) is
+    written directly, since renaming onto it would replace the device.
+
+    Opening checks the path (ConfigError naming it: the run has not started
+    yet). A failed write later (disk full) does not stop the run: it is kept
+    in ``error`` for the caller to report beside the run's own outcome, and
+    nothing more is written.
+    """
+
+    #: hand rows to the file at least this often (s of wall time) ...
+    FLUSH_INTERVAL = 0.1
+    #: ... or once this many are waiting, whichever comes first
+    FLUSH_ROWS = 4096
+
+    def __init__(self, path, columns=COLUMNS):
+        self.path = Path(path)
+        self.rows = 0
+        self.last_time = None
+        self.error = None
+        self._check_path()
+        self._direct = self.path.exists() and not self.path.is_file()
+        self.partial = self.path if self._direct else self.path.with_name(
+            self.path.name + ".partial")
+        try:
+            self._file = open(self.partial, "w")
+        except OSError as exc:
+            raise ConfigError(f"--out {self.path}: cannot create {self.partial}: "
+                              f"{exc.strerror or exc}") from None
+        self._last_flush = _time.monotonic()
+        self._write(lambda: self._file.write(",".join(columns) + "\n"))
+
+    def _check_path(self):
+        folder = self.path.parent
+        if not folder.is_dir():
+            raise ConfigError(f"--out {self.path}: the folder {folder} does not exist")
+        if self.path.is_dir():
+            raise ConfigError(f"--out {self.path} is a directory")
+        if self.path.is_file() and not os.access(self.path, os.W_OK):
+            raise ConfigError(f"--out {self.path} is read-only")
+
+    def _write(self, action):
+        if self.error is not None:
+            return False
+        try:
+            action()
+            self._file.flush()
+        except OSError as exc:
+            self.error = exc
+            return False
+        return True
+
+    def due(self, waiting):
+        """Whether ``waiting`` rows should be written now."""
+        return (waiting >= self.FLUSH_ROWS
+                or _time.monotonic() - self._last_flush >= self.FLUSH_INTERVAL)
+
+    def write(self, table):
+        """Append rows given as a 2-D float table in COLUMNS order."""
+        self._last_flush = _time.monotonic()
+        if len(table) and not self._file.closed and self._write(lambda: np.savetxt(self._file, table, delimiter=",",
+                                                         fmt="%.17g")):
+            self.rows += len(table)
+            self.last_time = float(table[-1, 0])
+
+    def close(self):
+        """Close the file and give it its final name; returns that name, or
+        None when the rows could not be written (``error``). Closing again
+        returns the same."""
+        if self._file.closed:
+            return self._final
+        try:
+            self._file.close()
+        except OSError as exc:
+            self.error = self.error or exc
+        self._final = self.path
+        if self.error is not None:
+            self._final = None
+            if not self._direct:
+                # a file cut short by a full disk may end in half a row: not
+                # a CSV to leave behind, and removing it frees the disk
+                self.partial.unlink(missing_ok=True)
+        elif not self._direct:
+            try:
+                os.replace(self.partial, self.path)
+            except OSError as exc:
+                self.error, self._final = exc, self.partial
+        return self._final
+
+    def discard(self):
+        """Close and remove the file (nothing to keep)."""
+        try:
+            self._file.close()
+        except OSError:
+            pass
+        if not self._direct:
+            self.partial.unlink(missing_ok=True)
+
+    def describe_error(self):
+        """The write failure in words, e.g. "/dev/full: No space left on device"."""
+        return f"{self.path}: {self.error.strerror or self.error}"
+
+
 def write_csv(path, result):
     """Write the structured array as CSV with a header of column names."""
-    header = ",".join(result.dtype.names)
-    np.savetxt(path, result.view((float, len(result.dtype.names))) if result.size else
-               np.zeros((0, len(result.dtype.names))), delimiter=",", header=header,
-               comments="", fmt="%.17g")
+    stream = CsvStream(path, result.dtype.names)
+    stream.write(result.view((float, len(result.dtype.names))).reshape(
+        len(result), len(result.dtype.names)))
+    stream.close()
+    if stream.error is not None:
+        raise stream.error
 
 
 def read_csv(path):

@@ -70,17 +70,24 @@ class FMUSlave:
         self.messages = []            # (category, status, text) of every log call
         self.model_description = read_model_description(self.path)
         self.variables = {v.name: v for v in self.model_description.modelVariables}
-        self._unzipdir = extract(self.path, tempfile.mkdtemp(prefix=f"vrcosim-{name}-"))
-        md = self.model_description
-        self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=self._unzipdir,
-                             modelIdentifier=md.coSimulation.modelIdentifier,
-                             instanceName=name)
-        self._log = logging.getLogger(f"vrcosim.fmu.{name}")
-        self._callbacks = fmi2CallbackFunctions()
-        self._callbacks.logger = fmi2CallbackLoggerTYPE(self._on_log)
-        self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        self._call("instantiate", callbacks=self._callbacks, loggingOn=True)
+        self._unzipdir = tempfile.mkdtemp(prefix=f"vrcosim-{name}-")
+        try:
+            extract(self.path, self._unzipdir)
+            md = self.model_description
+            self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=self._unzipdir,
+                                 modelIdentifier=md.coSimulation.modelIdentifier,
+                                 instanceName=name)
+            self._log = logging.getLogger(f"vrcosim.fmu.{name}")
+            self._callbacks = fmi2CallbackFunctions()
+            self._callbacks.logger = fmi2CallbackLoggerTYPE(self._on_log)
+            self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+            self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+            self._call("instantiate", callbacks=self._callbacks, loggingOn=True)
+        except BaseException:
+            # no close() will come for a slave that was never made: its
+            # unpacked copy (about 0.9 MB) would stay in the temp folder
+            shutil.rmtree(self._unzipdir, ignore_errors=True)
+            raise
         self._vr_cache = {}
         self._buffers = {}
 
