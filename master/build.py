@@ -15,19 +15,40 @@ is what "the environment the FMU was built with" means) unless
 VRCOSIM_FMU_PYTHON names another, so the FMU loads in a C/C++ host with
 nothing preloaded (docs/TOOLCHAINS.md, section "C and C++ hosts").
 """
+import fcntl
+import logging
 import os
 import shutil
 import subprocess
 import sys
 import sysconfig
 import tempfile
+import xml.etree.ElementTree as ElementTree
 import zipfile
 from pathlib import Path
 
 from vrcommon.errors import VrcosimError
 
+log = logging.getLogger(__name__)
+
 ROOT = Path(__file__).resolve().parent.parent
-DEFAULT_DIR = "build/fmus"
+
+
+def _default_dir():
+    """The FMU folder when none is given: the checkout's build/fmus, found from
+    this file rather than from the working directory, so every run from one
+    checkout shares (and, under ensure_fmus's lock, builds once) one pair of
+    FMUs wherever it is started. An installed copy (no pyproject.toml beside
+    the packages) must not write into site-packages: it uses the user's cache."""
+    if (ROOT / "pyproject.toml").is_file():
+        return ROOT / "build" / "fmus"
+    cache = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(cache) / "vrcosim" / "fmus"
+
+
+DEFAULT_DIR = _default_dir()
+#: in the FMU folder; held (flock) around ensure_fmus's check-and-build
+LOCK_FILE = ".vrcosim-build.lock"
 #: FMU name -> (slave script in fmu_src, model package)
 FMUS = {"Vehicle": ("vehicle_slave.py", "vehicle_fmu"),
         "Pavement": ("pavement_slave.py", "pavement_fmu")}
@@ -186,15 +207,70 @@ def _sources(name):
     return files
 
 
+def fmu_problem(path, name):
+    """Why ``path`` is not an FMU this project built as ``name`` (None if it is).
+
+    Catches what a crashed copy, a foreign file or another project's FMU of
+    the same name leaves behind, before fmpy meets it and fails with a
+    traceback. The CRC check reads the whole archive: a few hundred kB."""
+    try:
+        with zipfile.ZipFile(path) as archive:
+            damaged = archive.testzip()
+            if damaged is not None:
+                return f"{damaged} in it is damaged"
+            names = set(archive.namelist())
+            if "modelDescription.xml" not in names:
+                return "it has no modelDescription.xml"
+            model = ElementTree.fromstring(archive.read("modelDescription.xml"))
+    except (OSError, zipfile.BadZipFile, ElementTree.ParseError) as exc:
+        return f"it is not a readable FMU ({exc})"
+    if model.get("modelName") != name:
+        return f"its modelName is {model.get('modelName')!r}, not {name!r}"
+    for needed in (f"binaries/linux64/{name}.so", f"resources/{ENVIRONMENT_FILE}"):
+        if needed not in names:
+            return f"it lacks {needed} (not built by vrcosim build)"
+    return None
+
+
+def _needs_build(path, name):
+    if not path.exists():
+        return True
+    if path.stat().st_mtime < max(f.stat().st_mtime for f in _sources(name)):
+        return True
+    problem = fmu_problem(path, name)
+    if problem:
+        log.warning("rebuilding %s: %s", path, problem)
+        return True
+    return False
+
+
 def ensure_fmus(out_dir=None):
-    """(vehicle, pavement) paths in out_dir (default build/fmus), each built
-    when missing or older than any of the files it carries."""
+    """(vehicle, pavement) paths in out_dir (default DEFAULT_DIR), each built
+    when missing, older than any of the files it carries, or not a valid FMU
+    of ours (it is then replaced).
+
+    Concurrent callers on one folder take turns on an exclusive lock on
+    out_dir/.vrcosim-build.lock: the first builds, the others then find the
+    fresh FMUs and use them. A caller that cannot create the lock file (a
+    read-only folder of prebuilt FMUs) checks without it; it only needs the
+    lock if it has to build, and then the build fails on the folder anyway."""
     out_dir = Path(DEFAULT_DIR if out_dir is None else out_dir)
-    paths = []
-    for name in FMUS:
-        path = out_dir / f"{name}.fmu"
-        if not path.exists() or path.stat().st_mtime < max(f.stat().st_mtime
-                                                            for f in _sources(name)):
-            path = build_fmu(name, out_dir)
-        paths.append(path)
-    return tuple(paths)
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        lock = open(out_dir / LOCK_FILE, "a")
+    except OSError:
+        lock = None
+    try:
+        if lock is not None:
+            # released when the file is closed, also if this process dies
+            fcntl.flock(lock, fcntl.LOCK_EX)
+        paths = []
+        for name in FMUS:
+            path = out_dir / f"{name}.fmu"
+            if _needs_build(path, name):
+                path = build_fmu(name, out_dir)
+            paths.append(path)
+        return tuple(paths)
+    finally:
+        if lock is not None:
+            lock.close()

@@ -170,7 +170,13 @@ def cmd_verify(args):
         # MZr over all of it unless asked otherwise
         args.overrides = [*args.overrides, "run_in=0"]
     config = _config(args)
-    multiples = [int(m) for m in args.multiples.split(",")]
+    try:
+        multiples = [int(m) for m in args.multiples.split(",")]
+    except ValueError:
+        raise ParameterError(f"--multiples {args.multiples!r}: give whole numbers separated "
+                             "by commas, e.g. 8,4,2,1") from None
+    if not multiples or min(multiples) < 1:
+        raise ParameterError(f"--multiples {args.multiples!r}: each multiple of dt must be >= 1")
     result = verify(config, multiples, fmu_dir=args.fmu_dir,
                     progress=None if args.json else lambda e: print(
                         f"  {e['algorithm']} ext {e['extrapolation']} H={e['step']:g}: "
@@ -182,8 +188,8 @@ def cmd_verify(args):
 
 
 def cmd_build(args):
-    from .build import build_fmus
-    for path in build_fmus(args.out):
+    from .build import DEFAULT_DIR, build_fmus
+    for path in build_fmus(DEFAULT_DIR if args.out is None else args.out):
         print(path)
     return 0
 
@@ -229,7 +235,9 @@ def build_parser():
     p.add_argument("--json", action="store_true")
 
     p = sub.add_parser("build", help="build Vehicle.fmu and Pavement.fmu")
-    p.add_argument("--out", default="build/fmus", metavar="DIR")
+    # the folder run and compare look in, wherever vrcosim is started
+    p.add_argument("--out", default=None, metavar="DIR",
+                   help="default: the checkout's build/fmus (master/build.py DEFAULT_DIR)")
 
     from . import modes, sweep, toolchains
     COMMANDS.update(modes.register_commands(sub))

@@ -84,6 +84,10 @@ def read_toml(path):
         raise ConfigError(f"configuration file {str(path)!r} not found") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"configuration file {str(path)!r} is not valid TOML: {exc}") from None
+    except UnicodeDecodeError as exc:
+        # tomllib decodes the whole file before parsing: a binary file ends here
+        raise ConfigError(f"configuration file {str(path)!r} is not valid TOML: not UTF-8 "
+                          f"text (byte {exc.object[exc.start]:#04x} at offset {exc.start})") from None
     except OSError as exc:
         raise ConfigError(f"configuration file {str(path)!r} cannot be read: "
                           f"{exc.strerror or exc}") from None

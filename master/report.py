@@ -1,6 +1,6 @@
 """The paper's parameter study (figs. 2-11) as one report.
 
-``paper`` runs the ten sweeps of Li, Lu & Li (2011), figs. 2-11 (fig. 8 holds
+``paper`` runs the eleven sweeps of Li, Lu & Li (2011), figs. 2-11 (fig. 8 holds
 two: beta7 and E1) over the paper's ranges, plus the baseline with and
 without the asphalt's viscoelasticity, and writes ``DIR/index.html`` and
 ``DIR/report.md``: one two-panel figure per sweep, the paper's axis ranges

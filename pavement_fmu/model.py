@@ -380,7 +380,7 @@ class Pavement:
                     gain0 * strain + gain1 * self.hereditary_strain(self._state.z))
             return
         if self.params.viscoelastic:
-            # RK4 of eq. (16) with U frozen at U_n is affine in X: closed form
+            # RK4 of eq. (14) with U frozen at U_n is affine in X: closed form
             keep, gain = self._rk4_coefficients(dt)
             strain = self.hereditary_strain(self._state.z)
             self._internal *= keep

@@ -38,11 +38,19 @@ def test_fmu_validates_without_problems(fmus, name):
     assert validate_fmu(str(fmus[name])) == []
 
 
+#: where a slave starts a parameter elsewhere than its dataclass; the source is
+#: the README ("Alone, Pavement.fmu starts with `fast_kernel = false`"), not the slave
 SLAVE_DEFAULTS = {"vehicle": {}, "pavement": {"fast_kernel": False}}
 
 
 def test_pavement_slave_states_its_own_defaults():
     from fmu_src.pavement_slave import Pavement as PavementSlave
+    readme = (ROOT / "README.md").read_text()
+    assert "Pavement.fmu starts with `fast_kernel = false`" in readme
+    # the dataclass field's own default, read from the class body's field
+    # objects, not from the slave: the slave's entry must change something
+    dataclass_default = {f.name: f.default for f in dataclasses.fields(PavementParams)}
+    assert dataclass_default["fast_kernel"] is True
     assert PavementSlave.parameter_defaults == SLAVE_DEFAULTS["pavement"]
 
 

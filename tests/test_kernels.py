@@ -19,7 +19,17 @@ from vrcommon.errors import ParameterError, SimulationError
 from vrcommon.integrators import (ExponentialState, oscillator_propagator,
                                   relaxation_coefficients, rk4_step)
 
-needs_numba = pytest.mark.skipif(not kernels.available(), reason="numba does not import")
+
+
+@pytest.fixture
+def numba_must_import():
+    """numba is a declared dependency (pyproject.toml): a missing or broken
+    install fails the kernel tests rather than skipping them unnoticed."""
+    assert kernels.available(), (f"numba does not import ({kernels._IMPORT_ERROR}); it is a "
+                                 "declared dependency: pip install -e '.[test]'")
+
+
+needs_numba = pytest.mark.usefixtures("numba_must_import")
 
 #: a small coupled case: a few hundred steps in well under a second
 SMALL = ["NM=90", "NN=9", "duration=0.06", "preroll=0.2", "run_in=0.0"]
@@ -157,10 +167,14 @@ def test_without_numba_the_fast_kernel_falls_back_to_numpy_with_a_warning(monkey
         pav = Pavement(PavementParams(NM=4, NN=2))
     assert pav.fast is None
     assert "numba does not import" in caplog.text
-    pav.start(F0, X0, Y0)
-    pav.predict(2e-4)
-    pav.contact(X0, Y0, np.zeros(4))
-    pav.accept(F0, X0, Y0)
+    # the fallback is the readable numpy path itself, not a degraded copy:
+    # the same steps give bit-identical histories
+    plain = Pavement(PavementParams(NM=4, NN=2, fast_kernel=False))
+    fallback_run, plain_run = _drive(pav, 5, 2e-4), _drive(plain, 5, 2e-4)
+    assert pav.fast is None and pav.state.steps == 5
+    np.testing.assert_array_equal(fallback_run, plain_run)
+    _, _, deflection = pav.contact(X0, Y0, np.zeros(4))
+    assert np.all(np.isfinite(deflection)) and np.all(deflection > 0)   # loaded: down
 
 
 def test_automatic_threads():
@@ -261,14 +275,17 @@ def test_exponential_integrator_lifts_the_plate_step_limit_not_the_vehicles():
         ReferenceSolver(exp.replace(dt=2e-2))
 
 
-@pytest.mark.parametrize("fast", [False, pytest.param(True, marks=needs_numba)])
-def test_exponential_is_stable_for_a_mode_at_the_nyquist_frequency_of_the_step(fast):
+@pytest.mark.parametrize("fast", [False, True])
+def test_exponential_is_stable_for_a_mode_at_the_nyquist_frequency_of_the_step(fast, request):
     """A mode with omega dt = pi: with the hereditary variables stepped with
     U held at U_n (eq. 20) the one-step lag of their explicit force undoes the
     mode's small damping and it grows ~1 % a step; with the strain taken
     linear over the step (relaxation_coefficients) the oscillation decays."""
     L = 0.974                                  # mode (1, 1): omega = 1573 rad/s
+    if fast:
+        request.getfixturevalue("numba_must_import")
     pav = Pavement(PavementParams(NM=1, NN=1, L=L, B=L, integrator=1, fast_kernel=fast))
+    assert (pav.fast is not None) == fast         # a silent numpy fallback tests nothing new
     dt = np.pi / pav.natural_frequencies()[0, 0]
     x = y = np.full(4, L / 2)
     force = np.array([1e4, 0.0, 0.0, 0.0])
@@ -348,10 +365,17 @@ def test_modes_for_cutoff_is_the_ladder_of_the_baseline():
     assert modes_for_cutoff(cfg, 1) == (365, 15)
 
 
-def test_modes_finds_the_cutoff_on_a_small_plate():
+def test_modes_finds_the_cutoff_on_a_small_plate(capsys):
     """A 30 m x 6 m plate (c = 1 is 18 x 4 modes): the ladder runs, the
-    answer is within target of the estimate, and the command line reports it."""
+    answer is within target of the estimate, and the command line reports it.
+
+    The exit status follows from cmd_modes's contract (0 when the stopping
+    rule was met, 1 when --max-cutoff came first) and the rule itself: it
+    needs two Richardson estimates, so at least four cut-offs. Up to eight
+    were allowed and the run stopped on its own, so the command must exit 0;
+    capped at three, no run can meet the rule, so it must exit 1."""
     import argparse
+    import json
     from master.modes import modes, register_commands
     small = ["L=30", "B=6", "x0=15", "y0=3", "preroll=0.3", "run_in=0.1"]
     cfg = load_config(overrides=small)
@@ -359,11 +383,24 @@ def test_modes_finds_the_cutoff_on_a_small_plate():
     assert result["error"] <= 0.05
     assert [r["cutoff"] for r in result["ladder"]][:3] == [1, 2, 3]
     assert all(r["modes"] == r["NM"] * r["NN"] for r in result["ladder"])
+    assert 4 <= len(result["ladder"]) < 8 and result["converged_ok"]
     parser = argparse.ArgumentParser()
     handlers = register_commands(parser.add_subparsers(dest="command"))
-    args = parser.parse_args(["modes", "--target", "0.05", "--duration", "0.3", "--json",
-                              *sum((["--set", s] for s in small), [])])
-    assert handlers["modes"](args) in (0, 1)
+
+    def command(max_cutoff):
+        capsys.readouterr()
+        args = parser.parse_args(["modes", "--target", "0.05", "--duration", "0.3", "--json",
+                                  "--max-cutoff", str(max_cutoff),
+                                  *sum((["--set", s] for s in small), [])])
+        status = handlers["modes"](args)
+        return status, json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+
+    status, printed = command(8)
+    assert status == 0
+    assert (printed["NM"], printed["NN"], printed["cutoff"]) == \
+        (result["NM"], result["NN"], result["cutoff"])
+    status, printed = command(3)
+    assert status == 1 and printed["converged_ok"] is False and len(printed["ladder"]) == 3
 
 
 @needs_numba

@@ -24,7 +24,7 @@ def test_composite_bending_stiffness_against_hand_calculation():
     D, z0 = hand_bending_stiffness(p.h1, p.h2, p.E1, p.E2, p.nu1, p.nu2)
     assert s.bending_stiffness == pytest.approx(D, rel=1e-12)
     assert s.z0 == pytest.approx(z0, rel=1e-12)
-    # the figures worked out in shared/MODEL_NOTES.md
+    # docs/MODEL.md, section 3.1: z0, D and rho_h of the paper's layers
     assert s.z0 == pytest.approx(0.1182, abs=1e-4)
     assert s.bending_stiffness == pytest.approx(3.613e6, rel=1e-3)
     assert s.rho_h == pytest.approx(651.77)
@@ -59,7 +59,7 @@ def test_burgers_relaxation_matches_the_network():
     np.testing.assert_allclose(closed, burgers_relaxation_by_ode(p.E1, p.E3, p.eta2, p.eta3, t),
                                rtol=1e-6, atol=1e-6 * p.E1)
     assert A + B == pytest.approx(p.E1)
-    # shared/MODEL_NOTES.md: alpha = 0.36454 1/s, A = 1103.5 MPa, beta = 9.8141 1/s
+    # docs/MODEL.md, section 3.4: alpha = 0.36454 1/s, A = 1103.5 MPa, beta = 9.8141 1/s
     assert (alpha, beta) == pytest.approx((0.36454, 9.8141), rel=1e-4)
     assert (A / 1e6, B / 1e6) == pytest.approx((1103.5, 1296.5), rel=1e-4)
 

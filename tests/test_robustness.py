@@ -354,6 +354,11 @@ CONFIG_FILES = {
     "badsection.toml": "[truck]\nm1 = 1\n",
     "broken.toml": "[vehicle\n",
 }
+#: written as bytes: not UTF-8, as a binary file or a Latin-1 editor's file is
+BINARY_CONFIG_FILES = {
+    "binary.toml": bytes(range(128, 256)) * 4,
+    "latin1.toml": "[vehicle]\n# r\u00e9glage\nm1 = 1\n".encode("latin-1"),
+}
 
 
 @pytest.mark.parametrize("args, culprit", [
@@ -369,6 +374,15 @@ CONFIG_FILES = {
     (["--config", "badsection.toml"], "unknown section [truck]"),
     (["--config", "broken.toml"], "'broken.toml' is not valid TOML"),
     (["--config", "."], "cannot be read"),
+    (["--config", "binary.toml"], "'binary.toml' is not valid TOML: not UTF-8 text (byte 0x80 "
+                                  "at offset 0)"),
+    (["--config", "latin1.toml"], "'latin1.toml' is not valid TOML: not UTF-8 text (byte 0xe9 "
+                                  "at offset 13)"),
+    # one more than the largest fmi2Integer, and one far past int64 (numpy's limit)
+    (["--set", "NM=2147483648"], "parameter NM=2147483648 is out of range: must fit an FMI "
+                                 "Integer (32-bit, [-2147483648, 2147483647])"),
+    (["--set", "NM=99999999999999999999"], "parameter NM=99999999999999999999 is out of range"),
+    (["--set", "NN=-99999999999999999999"], "parameter NN=-99999999999999999999 is out of range"),
     (["--set", "NM=forty"], "parameter NM='forty': must be an integer"),
     (["--set", "nu1=0.5"], "parameter nu1=0.5 is out of range: must be in (-1.0, 0.5)"),
     (["--set", "weight=3"], "unknown parameter 'weight'"),
@@ -378,6 +392,8 @@ CONFIG_FILES = {
 def test_cli_bad_configuration_is_one_line_naming_it(tmp_path, args, culprit):
     for name, text in CONFIG_FILES.items():
         (tmp_path / name).write_text(text)
+    for name, data in BINARY_CONFIG_FILES.items():
+        (tmp_path / name).write_bytes(data)
     # no --set NM/NN here: the bad value in a file must reach the check
     proc = vrcosim("run", "--set", "preroll=0", "--duration", "0.2", "--set", "run_in=0.1",
                    *args, cwd=tmp_path)
@@ -385,6 +401,17 @@ def test_cli_bad_configuration_is_one_line_naming_it(tmp_path, args, culprit):
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("vrcosim: error: ") and culprit in lines[0], \
         proc.stderr
+
+
+@pytest.mark.parametrize("multiples, culprit", [("2,x", "give whole numbers"),
+                                                ("4,0", "must be >= 1")])
+def test_verify_bad_multiples_is_one_line(tmp_path, multiples, culprit):
+    proc = vrcosim("verify", "--multiples", multiples, "--set", "preroll=0", "--duration", "0.2",
+                   cwd=tmp_path)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("vrcosim: error: --multiples") and \
+        culprit in lines[0], proc.stderr
 
 
 # -- properties of the models (reference solver, few modes) --------------------------------------

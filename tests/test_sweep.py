@@ -114,7 +114,8 @@ def test_ctrl_c_leaves_the_finished_rows_on_disk(tmp_path):
 
 
 def test_dask_cluster_gives_the_same_table(beta4_sweep, tmp_path):
-    distributed = pytest.importorskip("dask.distributed")
+    # dask[distributed] is a declared dependency: missing, this fails, not skips
+    from dask import distributed
     _, local = beta4_sweep
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
                                   dashboard_address=None) as cluster:

@@ -61,7 +61,8 @@ def test_natural_frequencies_match_generalized_eigenproblem(linear_vehicle_param
     K_model, _ = model_jacobians(Vehicle(p))
     f_model = np.sort(np.sqrt(np.real(linalg.eigvals(K_model, M))) / (2 * np.pi))
     np.testing.assert_allclose(f_model, f_paper, rtol=1e-6)
-    # the figures worked out in shared/MODEL_NOTES.md: pitch, roll, bounce, wheel hop
+    # docs/MODEL.md, section 1 ("Linear vehicle, natural frequencies"): pitch,
+    # roll, bounce, wheel hop
     np.testing.assert_allclose(f_paper[:3], [0.81, 1.51, 1.63], atol=0.01)
     assert 12.0 < f_paper[3] and f_paper[6] < 12.7
 

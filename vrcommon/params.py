@@ -11,6 +11,10 @@ import math
 from .errors import ParameterError
 
 
+#: the range of fmi2Integer (a C int, 32 bits on every FMI platform)
+FMI_INTEGER_MIN, FMI_INTEGER_MAX = -2**31, 2**31 - 1
+
+
 def spec(default, unit, description, low=None, high=None, low_open=False, high_open=False,
          kind=float):
     """A dataclass field carrying unit, description and the allowed range.
@@ -60,6 +64,12 @@ def check_value(name, value, meta):
             except ValueError:
                 raise ParameterError(f"parameter {name}={value!r}: must be an integer") from None
         value = int(value)
+        if not FMI_INTEGER_MIN <= value <= FMI_INTEGER_MAX:
+            # Python's int has no bound, but the value must pass through an
+            # FMI Integer parameter and numpy's index arithmetic: without this
+            # check numpy fails later with "Maximum allowed size exceeded"
+            raise ParameterError(f"parameter {name}={value!r} is out of range: must fit an "
+                                 f"FMI Integer (32-bit, [{FMI_INTEGER_MIN}, {FMI_INTEGER_MAX}])")
     else:
         if isinstance(value, bool):
             raise ParameterError(f"parameter {name}={value!r}: must be a number")
