@@ -721,34 +721,28 @@ EXPORT fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n,
     return fmi2OK;
 }
 
-#define FORWARD(ret, name, params, ...)                                   \
+/* A forwarded call: ``refused`` is evaluated first and, when true, has
+ * already reported why the call cannot reach pythonfmu. */
+#define FORWARD_UNLESS(refused, ret, name, params, ...)                   \
     EXPORT ret name params                                                \
     {                                                                     \
         Instance *self = (Instance *)c;                                   \
-        if (!self)                                                        \
+        if (!self || (refused))                                           \
             return fmi2Error;                                             \
         channel->take(NULL, 0);                                           \
-        return finish(self, slave.name(self->inner, __VA_ARGS__));        \
+        return finish(self, slave.name(self->inner, ##__VA_ARGS__));      \
     }
-#define FORWARD0(ret, name, params)                                       \
-    EXPORT ret name params                                                \
-    {                                                                     \
-        Instance *self = (Instance *)c;                                   \
-        if (!self)                                                        \
-            return fmi2Error;                                             \
-        channel->take(NULL, 0);                                           \
-        return finish(self, slave.name(self->inner));                     \
-    }
+#define FORWARD(...) FORWARD_UNLESS(0, __VA_ARGS__)
 
 FORWARD(fmi2Status, fmi2SetupExperiment, (fmi2Component c, fmi2Boolean tolerance_defined,
         fmi2Real tolerance, fmi2Real start_time, fmi2Boolean stop_time_defined,
         fmi2Real stop_time), tolerance_defined, tolerance, start_time, stop_time_defined,
         stop_time)
-FORWARD0(fmi2Status, fmi2EnterInitializationMode, (fmi2Component c))
-FORWARD0(fmi2Status, fmi2ExitInitializationMode, (fmi2Component c))
-FORWARD0(fmi2Status, fmi2Terminate, (fmi2Component c))
-FORWARD0(fmi2Status, fmi2Reset, (fmi2Component c))
-FORWARD0(fmi2Status, fmi2CancelStep, (fmi2Component c))
+FORWARD(fmi2Status, fmi2EnterInitializationMode, (fmi2Component c))
+FORWARD(fmi2Status, fmi2ExitInitializationMode, (fmi2Component c))
+FORWARD(fmi2Status, fmi2Terminate, (fmi2Component c))
+FORWARD(fmi2Status, fmi2Reset, (fmi2Component c))
+FORWARD(fmi2Status, fmi2CancelStep, (fmi2Component c))
 FORWARD(fmi2Status, fmi2GetReal, (fmi2Component c, const fmi2ValueReference vr[], size_t n,
         fmi2Real value[]), vr, n, value)
 FORWARD(fmi2Status, fmi2GetInteger, (fmi2Component c, const fmi2ValueReference vr[], size_t n,
@@ -779,17 +773,9 @@ static int refuse_null_state(Instance *self, const char *call, const void *state
     return 1;
 }
 
-#define FORWARD_STATE(name, params, ...)                                   \
-    EXPORT fmi2Status name params                                         \
-    {                                                                     \
-        Instance *self = (Instance *)c;                                   \
-        if (!self)                                                        \
-            return fmi2Error;                                             \
-        if (refuse_null_state(self, #name ": the FMU state is NULL", state)) \
-            return fmi2Error;                                             \
-        channel->take(NULL, 0);                                           \
-        return finish(self, slave.name(self->inner, __VA_ARGS__));        \
-    }
+#define FORWARD_STATE(name, params, ...)                                  \
+    FORWARD_UNLESS(refuse_null_state(self, #name ": the FMU state is NULL", state), \
+                   fmi2Status, name, params, __VA_ARGS__)
 
 FORWARD_STATE(fmi2SetFMUstate, (fmi2Component c, fmi2FMUstate state), state)
 FORWARD_STATE(fmi2SerializedFMUstateSize, (fmi2Component c, fmi2FMUstate state,
