@@ -28,7 +28,7 @@ from .config import step_count
 from .coupling import CONNECTIONS, FORCES, PAVEMENT_TO_VEHICLE, POSITIONS, consistent_start
 from .observers import RecordingObserver
 from .reference import preroll_vehicle
-from .results import responses
+from .results import recorded_run, responses
 
 VEHICLE_START = ["start_zb", "start_theta", "start_phi", "start_zt1", "start_zt2", "start_zt3",
                  "start_zt4"]
@@ -182,9 +182,7 @@ def run_cosim(config, algorithm="jacobi", step=None, extrapolation=None, fmu_dir
     values = fmu_parameters(config)
     inputs = None if start == "loop" else start_inputs(config, values[0])
     max_iterations = 1
-    # the FMUs' own checks report a diverging state (one message naming the
-    # output); numpy's warnings on the way there would only repeat it
-    with interrupts.deferred(), np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+    with recorded_run(observer):
         slaves = open_slaves(config, paths, values)
         try:
             alg = make_algorithm(algorithm, slaves, CONNECTIONS, step, extrapolation,
@@ -200,11 +198,7 @@ def run_cosim(config, algorithm="jacobi", step=None, extrapolation=None, fmu_dir
                 report = alg.do_step(n)
                 max_iterations = max(max_iterations, report.iterations)
                 observer.observe(alg.time(n + 1), alg.latest)
-        except (SimulationError, interrupts.Interrupted) as exc:
-            exc.rows = observer.rows()
-            raise
         finally:
-            observer.drain()
             close_slaves(slaves)
     rows = observer.rows()
     summary = dict(responses(rows, sim.run_in), wall_s=_time.perf_counter() - wall0,

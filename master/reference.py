@@ -19,7 +19,7 @@ from pavement_fmu import Pavement
 from . import interrupts
 from .config import step_count
 from .coupling import consistent_start
-from .results import Recorder, responses
+from .results import Recorder, recorded_run, responses
 
 
 def preroll_vehicle(vehicle, road, duration, dt):
@@ -127,20 +127,12 @@ def run_reference(config, recorder=None, sink=None):
     wall0 = _time.perf_counter()
     solver = ReferenceSolver(config)
     recorder = recorder if recorder is not None else Recorder(steps + 1, sink)
-    # a diverging state overflows before step() sees it is not finite: the
-    # SimulationError says so once, instead of a numpy warning per operation
-    with interrupts.deferred(), np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-        try:
+    with recorded_run(recorder):
+        solver.record(recorder)
+        for _ in range(steps):
+            interrupts.check()
+            solver.step()
             solver.record(recorder)
-            for _ in range(steps):
-                interrupts.check()
-                solver.step()
-                solver.record(recorder)
-        except (SimulationError, interrupts.Interrupted) as exc:
-            exc.rows = recorder.rows()
-            raise
-        finally:
-            recorder.drain()
     wall = _time.perf_counter() - wall0
     rows = recorder.rows()
     summary = dict(responses(rows, sim.run_in), wall_s=wall, steps=steps,

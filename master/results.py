@@ -2,13 +2,15 @@
 two responses, and CSV output. Shared by the reference solver and the
 co-simulation observer, so both write the same columns.
 """
+import contextlib
 import os
 import time as _time
 from pathlib import Path
 
 import numpy as np
 
-from vrcommon.errors import ConfigError
+from vrcommon.errors import ConfigError, SimulationError
+from . import interrupts
 
 TIRES = range(1, 5)
 #: recorded columns, in order; units in COLUMN_UNITS
@@ -56,6 +58,25 @@ class Recorder:
 
     def rows(self):
         return self.data[:self.count]
+
+
+@contextlib.contextmanager
+def recorded_run(recorder):
+    """The frame of a run loop (reference solver and co-simulation) that
+    records into ``recorder`` (a Recorder, or anything with rows() and
+    drain()): signals wait for the loop's interrupts.check(); numpy's
+    overflow warnings are silenced, since the run's own finiteness check
+    reports a diverging state once, naming it; a SimulationError or
+    Interrupted leaves with ``.rows``, the rows recorded so far; and every
+    recorded row reaches the recorder's sink on the way out."""
+    with interrupts.deferred(), np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        try:
+            yield
+        except (SimulationError, interrupts.Interrupted) as exc:
+            exc.rows = recorder.rows()
+            raise
+        finally:
+            recorder.drain()
 
 
 def responses(result, run_in=0.0):
