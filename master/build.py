@@ -16,6 +16,7 @@ VRCOSIM_FMU_PYTHON names another, so the FMU loads in a C/C++ host with
 nothing preloaded (docs/TOOLCHAINS.md, section "C and C++ hosts").
 """
 import fcntl
+import functools
 import logging
 import os
 import shutil
@@ -23,6 +24,7 @@ import subprocess
 import sys
 import sysconfig
 import tempfile
+import time
 import xml.etree.ElementTree as ElementTree
 import zipfile
 from pathlib import Path
@@ -129,18 +131,33 @@ def compile_loader(out):
     return Path(out)
 
 
+@functools.lru_cache(maxsize=4)
+def _native_parts(loader_source_mtime_ns, executable):
+    """(environment record, compiled loader bytes), the same for every FMU
+    of a build: made once per process for a given loader source (its mtime
+    is the cache key) and interpreter."""
+    with tempfile.TemporaryDirectory(prefix="vrcosim_loader_") as tmp:
+        loader = compile_loader(Path(tmp) / "loader.so")
+        return environment_record(executable), loader.read_bytes()
+
+
 def _install_loader(fmu, name, loader, record):
     """Rewrite the FMU archive ``fmu``: pythonfmu's linux64 binary moves to
-    <name>.pythonfmu.so, the loader takes its place, the environment record
-    and the query script go into resources."""
+    <name>.pythonfmu.so, the loader (the compiled library's bytes) takes its
+    place, the environment record and the query script go into resources."""
     binary = f"binaries/linux64/{name}.so"
     rewritten = fmu.with_name(fmu.name + ".loader")
     with zipfile.ZipFile(fmu) as src, zipfile.ZipFile(rewritten, "w", zipfile.ZIP_DEFLATED) as dst:
         for item in src.infolist():
             data = src.read(item)
-            dst.writestr(binary.replace(".so", ".pythonfmu.so") if item.filename == binary
-                         else item.filename, data)
-        dst.write(loader, binary)
+            if item.filename == binary:
+                item.filename = binary.replace(".so", ".pythonfmu.so")
+            item.compress_type = zipfile.ZIP_DEFLATED   # pythonfmu stores them uncompressed
+            dst.writestr(item, data)        # its entry as it was: permissions, date
+        info = zipfile.ZipInfo(binary, date_time=time.localtime()[:6])
+        info.compress_type = zipfile.ZIP_DEFLATED
+        info.external_attr = 0o100755 << 16     # a regular file, rwxr-xr-x, as cc leaves it
+        dst.writestr(info, loader)
         dst.writestr(f"resources/{ENVIRONMENT_FILE}", record)
         dst.write(QUERY_SCRIPT, f"resources/{QUERY_SCRIPT.name}")
     rewritten.replace(fmu)
@@ -158,14 +175,13 @@ def build_fmu(name, out_dir=DEFAULT_DIR):
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     dest = out_dir / f"{name}.fmu"
-    record = environment_record()
+    record, loader = _native_parts(LOADER_SOURCE.stat().st_mtime_ns, sys.executable)
     saved_path = list(sys.path)
     with tempfile.TemporaryDirectory(prefix=f"vrcosim_{name}_") as tmp:
         tmp = Path(tmp)
         stage = tmp / "stage"
         stage.mkdir()
         script_file, project = _stage(stage, script, package)
-        loader = compile_loader(tmp / f"{name}.so")
         try:
             built = Path(FmuBuilder.build_FMU(script_file, dest=tmp / f"{name}.fmu",
                                               project_files=project,
