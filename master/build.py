@@ -202,6 +202,11 @@ def build_fmu(name, out_dir=DEFAULT_DIR):
         os.close(fd)
         try:
             shutil.copyfile(built, partial)
+            # mkstemp makes the file private (0600); an FMU is read by whoever
+            # runs it, so it gets the mode a plain new file would have
+            umask = os.umask(0)
+            os.umask(umask)
+            os.chmod(partial, 0o666 & ~umask)
             os.replace(partial, dest)
         except BaseException:
             Path(partial).unlink(missing_ok=True)

@@ -407,3 +407,14 @@ def test_elastic_plate_under_a_point_load_matches_the_double_sine_series(instanc
         inst.fmu.doStep(n * H, H)
     np.testing.assert_allclose(inst.tires("w"), expected, rtol=1e-9)
     np.testing.assert_allclose(inst.tires("vzc"), 0.0, atol=1e-12 * abs(expected[0]))
+
+
+def test_built_fmus_have_a_plain_new_files_mode(fmus):
+    """The build renames a private temporary file (mkstemp: 0600) into place;
+    the FMU must still be readable as any new file is (mode 0666 less the
+    umask), or another user of the machine cannot run it."""
+    import stat
+    umask = os.umask(0)
+    os.umask(umask)
+    for path in fmus.values():
+        assert stat.S_IMODE(path.stat().st_mode) == 0o666 & ~umask, path
