@@ -251,9 +251,8 @@ def main(argv=None):
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.debug else logging.WARNING,
                         format="%(levelname)s %(name)s: %(message)s")
-    if args.command in ("reference", "run"):
-        from . import interrupts
-        interrupts.install()
+    from . import interrupts
+    interrupts.install()
     try:
         return COMMANDS[args.command](args)
     except (ParameterError, ConfigError) as exc:

@@ -11,10 +11,10 @@ interrupted sweep leaves the finished rows on disk.
 
     vrcosim sweep --param beta4 --values 0:0.9:4 --set NM=365 --set NN=15
 """
-import concurrent.futures
 import csv
 import math
 import multiprocessing
+import multiprocessing.connection
 import os
 import signal
 import sys
@@ -23,8 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
-from vrcommon.errors import ParameterError
+from vrcommon.errors import ParameterError, VrcosimError
 from vrcommon.params import field_specs
+from . import interrupts
 from .config import SECTION_OF, SECTIONS, load_config, parse_overrides
 
 SOLVERS = ("reference", "cosim")
@@ -139,33 +140,119 @@ def failed(rows):
 
 
 # -- executors ----------------------------------------------------------------
-def _ignore_sigint():
-    # Workers leave Ctrl-C to the parent, which cancels the sweep and ends
-    # them; otherwise every idle worker would print its own traceback.
+#: seconds a worker gets to end after SIGTERM before it is killed
+WORKER_GRACE_S = 2.0
+#: seconds to reach a Dask scheduler before the sweep gives up
+CONNECT_TIMEOUT_S = 3
+
+
+def _worker(connection):
+    """A local worker: runs the tasks it is sent, one at a time, until None.
+
+    It inherits the parent's signal handlers (fork); Ctrl-C is the parent's
+    to handle (it ends the workers), and SIGTERM must end a worker at once.
+    """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    while True:
+        try:
+            task = connection.recv()
+        except EOFError:
+            return
+        if task is None:
+            return
+        connection.send(run_point(*task))
+
+
+class _Worker:
+    """One worker process and its end of the pipe; ``index`` is the task it
+    runs (None when idle)."""
+
+    def __init__(self, context):
+        self.connection, child = context.Pipe()
+        self.process = context.Process(target=_worker, args=(child,), daemon=True)
+        self.process.start()
+        child.close()
+        self.index = None
+
+    def death(self):
+        """One line on how a worker that stopped answering ended."""
+        self.process.join(WORKER_GRACE_S)
+        code = self.process.exitcode
+        if code is None:
+            return "its worker process stopped answering"
+        if code < 0:
+            return f"its worker process was killed by {signal.Signals(-code).name}"
+        return f"its worker process exited with status {code}"
+
+
+def _stop_workers(workers):
+    """End every worker within about WORKER_GRACE_S: SIGTERM, then SIGKILL."""
+    for worker in workers:
+        worker.connection.close()
+        if worker.process.is_alive():
+            worker.process.terminate()
+    deadline = time.monotonic() + WORKER_GRACE_S
+    for worker in workers:
+        worker.process.join(max(0.0, deadline - time.monotonic()))
+        if worker.process.is_alive():
+            worker.process.kill()
+            worker.process.join()
 
 
 def _run_local(tasks, jobs):
-    """Yield (index, row) as the runs on a local process pool finish."""
-    before = set(multiprocessing.active_children())
-    executor = concurrent.futures.ProcessPoolExecutor(max_workers=jobs, initializer=_ignore_sigint)
-    complete = False
-    workers = set()
+    """Yield (index, row) as the runs on ``jobs`` local worker processes finish.
+
+    Each worker is sent one task at a time, so the parent always knows which
+    run a worker holds: a worker that dies (killed, out of memory) fails
+    that run only, with a row saying how it ended, and a new worker takes
+    the remaining runs. However the loop ends (Ctrl-C, SIGTERM, the caller
+    closing the generator), the workers are ended before it returns.
+    """
+    context = multiprocessing.get_context()
+    pending = list(range(len(tasks)))[::-1]
+    workers = []
+    def assign(worker):
+        try:
+            worker.connection.send(tasks[pending[-1]])
+        except OSError:                     # an idle worker died: no run is lost
+            workers.remove(worker)
+            _stop_workers([worker])
+            return False
+        worker.index = pending.pop()
+        return True
+
     try:
-        futures = {executor.submit(run_point, *task): index for index, task in enumerate(tasks)}
-        # The pool starts its workers on submit; remember them to end them if
-        # the sweep is abandoned (a running worker cannot be cancelled).
-        workers = set(multiprocessing.active_children()) - before
-        for future in concurrent.futures.as_completed(futures):
-            yield futures[future], _result(future, tasks[futures[future]])
-        complete = True
+        while pending or any(worker.index is not None for worker in workers):
+            for worker in [w for w in workers if w.index is None]:
+                if pending:
+                    assign(worker)
+            while pending and len(workers) < jobs:
+                workers.append(_Worker(context))
+                if not assign(workers[-1]):
+                    raise VrcosimError("a new sweep worker process ended before its first run")
+            busy = [worker for worker in workers if worker.index is not None]
+            ready = multiprocessing.connection.wait(
+                [w.connection for w in busy] + [w.process.sentinel for w in busy])
+            for worker in busy:
+                if worker.connection not in ready and worker.process.sentinel not in ready:
+                    continue
+                index, worker.index = worker.index, None
+                try:
+                    row = worker.connection.recv()
+                except (EOFError, OSError):
+                    row = _lost(tasks[index], worker.death())
+                    workers.remove(worker)
+                    _stop_workers([worker])
+                yield index, row
     finally:
-        if complete:
-            executor.shutdown(wait=True)
-        else:
-            executor.shutdown(wait=False, cancel_futures=True)
-            for process in workers:
-                process.terminate()
+        _stop_workers(workers)
+
+
+def _lost(task, why):
+    """The failed row of a run whose worker ended before it answered."""
+    return dict(value=task[2], MA1=math.nan, MZr=math.nan, wall_s=math.nan, status="failed",
+                error=f"WorkerLost: {why}")
 
 
 def _connect(address):
@@ -176,7 +263,7 @@ def _connect(address):
         raise ParameterError("--scheduler needs dask.distributed: pip install "
                              "'dask[distributed]'") from None
     try:
-        return Client(address, timeout="20s")
+        return Client(address, timeout=f"{CONNECT_TIMEOUT_S}s")
     except (OSError, TimeoutError, ValueError) as exc:
         raise ParameterError(f"--scheduler {address!r}: cannot connect ({exc})") from None
 
@@ -404,29 +491,36 @@ def sweep(param, values, solver="reference", algorithm="jacobi", overrides=None,
     # Connect before the CSV is opened, so a wrong address leaves no empty table.
     runs = _run_dask(tasks, _connect(scheduler)) if scheduler else _run_local(tasks, jobs)
     update, close = _progress(progress, param, len(values))
-    interrupted = False
-    with open(csv_path, "w", newline="") as fh:
-        writer = csv.writer(fh)
-        writer.writerow([param, *CSV_COLUMNS])
-        fh.flush()
-        try:
+    interrupted = None
+    try:
+        with open(csv_path, "w", newline="") as fh:
+            writer = csv.writer(fh)
+            writer.writerow([param, *CSV_COLUMNS])
+            fh.flush()
             for done, (index, row) in enumerate(runs, start=1):
                 rows[index] = row
                 writer.writerow(_csv_row(row))
                 fh.flush()
                 update(row, done)
-        except KeyboardInterrupt:
-            interrupted = True
-        finally:
-            runs.close()  # cancels pending runs when the loop did not finish
+    except KeyboardInterrupt as exc:
+        interrupted = exc
+    finally:
+        # Ends the workers (or cancels the cluster's runs) when the loop did
+        # not finish, and writes what finished; a second signal waits.
+        with interrupts.deferred():
+            runs.close()
             close()
-    finished = [row for row in rows if row is not None]
-    # In completion order on disk so far; rewrite in the order of the values.
-    write_table(csv_path, param, finished)
-    plot_sweep(finished, param, out / "sweep.png")
-    if interrupted:
-        raise KeyboardInterrupt(f"sweep of {param} interrupted: {len(finished)} of "
-                                f"{len(values)} runs finished, written to {csv_path}")
+            finished = [row for row in rows if row is not None]
+            # in completion order on disk so far; rewritten in the order of the values
+            write_table(csv_path, param, finished)
+            plot_sweep(finished, param, out / "sweep.png")
+    if interrupted is not None:
+        note = (f"sweep of {param}: {len(finished)} of {len(values)} runs finished, "
+                f"written to {csv_path}")
+        if isinstance(interrupted, interrupts.Interrupted):
+            interrupted.note = note
+            raise interrupted
+        raise KeyboardInterrupt(note) from None
     return finished
 
 

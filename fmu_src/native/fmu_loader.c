@@ -126,6 +126,7 @@ static RefusalChannel *channel = &own_channel;
     X(PyLong_AsVoidPtr)               \
     X(PyRun_StringFlags)              \
     X(PyErr_Clear)                    \
+    X(Py_IncRef)                      \
     X(Py_DecRef)
 
 static struct {
@@ -515,6 +516,51 @@ static int check_environment(const char *resources, const Environment *env, cons
     return ok;
 }
 
+/* pythonfmu 0.7.0's findClass() ends with Py_DECREF of the slave module's
+ * dictionary, which PyModule_GetDict only lent it: every instantiation takes
+ * away one reference that nobody owned. The dictionary's count then falls
+ * below the number of objects that hold it (the slave's functions), so it
+ * can be freed while they still point to it. The loader gives the reference
+ * back after each instantiation (an owned reference nobody will drop: the
+ * dictionary lives as long as the process, as an imported module does). */
+static const char FIND_MODULE_DICT_SCRIPT[] =
+    "import sys\n"
+    "module = sys.modules.get(name)\n"
+    "if module is not None:\n"
+    "    target = module.__dict__\n";
+
+static void give_back_module_reference(const char *resources)
+{
+    char path[PATH_MAX + 32], name[256] = "";
+    snprintf(path, sizeof path, "%s/slavemodule.txt", resources);
+    FILE *f = fopen(path, "r");
+    if (f) {
+        if (fgets(name, sizeof name, f))
+            name[strcspn(name, "\r\n")] = 0;
+        fclose(f);
+    }
+    if (!name[0])
+        return;
+    PyGILState_STATE gil = py.PyGILState_Ensure();
+    PyObject *scope = py.PyDict_New();
+    PyObject *text = py.PyUnicode_FromString(name);
+    if (scope && text && py.PyDict_SetItemString(scope, "name", text) == 0) {
+        PyObject *result = py.PyRun_StringFlags(FIND_MODULE_DICT_SCRIPT, Py_file_input, scope,
+                                                scope, NULL);
+        PyObject *target = result ? py.PyDict_GetItemString(scope, "target") : NULL;
+        if (target)
+            py.Py_IncRef(target);
+        if (result)
+            py.Py_DecRef(result);
+    }
+    if (text)
+        py.Py_DecRef(text);
+    if (scope)
+        py.Py_DecRef(scope);
+    py.PyErr_Clear();
+    py.PyGILState_Release(gil);
+}
+
 /* -- pythonfmu's binary --------------------------------------------------- */
 #define FMI_FUNCTIONS(X)                                                                       \
     X(fmi2Status, fmi2SetDebugLogging, (fmi2Component c, fmi2Boolean on, size_t n,             \
@@ -688,6 +734,7 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String instance_name, fmi2Type type, fm
      * filter above applies the host's choice */
     self->inner = slave.fmi2Instantiate(self->instance_name, type, guid, resource_location,
                                         &self->to_loader, visible, 1);
+    give_back_module_reference(resources);
     char text[MESSAGE_MAX];
     if (channel->take(text, sizeof text))
         report(&to, fmi2Error, "%s", text);
