@@ -18,14 +18,14 @@ from vrcommon.errors import ConfigError, ParameterError, SimulationError, Vrcosi
 log = logging.getLogger("vrcosim")
 
 
-def _add_config_args(p, dt=True):
+def _add_config_args(p, dt=True, out=("FILE.csv", "write the time histories as CSV")):
     p.add_argument("--config", metavar="FILE.toml", help="TOML overriding the paper's parameters")
     p.add_argument("--set", dest="overrides", metavar="NAME=VALUE", action="append", default=[],
                    help="override one parameter (repeatable)")
     p.add_argument("--duration", type=float, metavar="S", help="simulated time (s)")
     if dt:
         p.add_argument("--dt", type=float, metavar="S", help="time step (s)")
-    p.add_argument("--out", metavar="FILE.csv", help="write the time histories as CSV")
+    p.add_argument("--out", metavar=out[0], help=out[1])
     p.add_argument("--json", action="store_true", help="print a JSON summary as the last line")
 
 
@@ -39,6 +39,11 @@ def _config(args):
     return load_config(args.config, overrides)
 
 
+def _progress(config, label):
+    from .progress import RunProgress
+    return RunProgress(config.simulation.duration, label)
+
+
 def _report(args, summary, label):
     print(f"{label}: MA1 = {summary['MA1']:.6g} m/s^2, MZr = {summary['MZr']:.6g} mm "
           f"({summary.get('modes', '?')} modes, wall {summary['wall_s']:.2f} s)")
@@ -46,8 +51,9 @@ def _report(args, summary, label):
         print(json.dumps(summary))
 
 
-def _recorded_run(args, run, fallback):
-    """``run(sink)`` -> (rows, summary) with its rows streamed to ``--out``.
+def _recorded_run(out, run, fallback):
+    """``run(sink)`` -> (rows, summary) with its rows streamed to ``out`` (a
+    path, or None).
 
     The path is checked before the run (one line, status 2). Whatever ends
     the run, the rows recorded so far are kept as a complete CSV under the
@@ -58,7 +64,7 @@ def _recorded_run(args, run, fallback):
     """
     from . import interrupts
     from .results import CsvStream
-    sink = CsvStream(args.out) if args.out else None
+    sink = CsvStream(out) if out else None
     try:
         _, summary = run(sink)
         with interrupts.deferred():         # a signal now must not cut the rename short
@@ -116,7 +122,8 @@ def cmd_reference(args):
     from .reference import run_reference
     config = _config(args)
     summary, write_failure = _recorded_run(
-        args, lambda sink: run_reference(config, sink=sink), "reference-partial.csv")
+        args.out, lambda sink: run_reference(config, sink=sink, progress=_progress(config, "reference")),
+        "reference-partial.csv")
     _report(args, summary, "reference")
     return _report_unwritten_rows(write_failure) if write_failure else 0
 
@@ -136,8 +143,10 @@ def cmd_run(args):
     from .cosim import run_cosim
     config = _config(args)
     summary, write_failure = _recorded_run(
-        args, lambda sink: run_cosim(config, args.algorithm, args.step, args.extrapolation,
-                                     fmu_dir=args.fmu_dir, sink=sink, **_cosim_options(args)),
+        args.out, lambda sink: run_cosim(config, args.algorithm, args.step, args.extrapolation,
+                                     fmu_dir=args.fmu_dir, sink=sink,
+                                     progress=_progress(config, "co-simulation"),
+                                     **_cosim_options(args)),
         "cosim-partial.csv")
     _report(args, summary, f"co-simulation ({summary['algorithm']}, H = "
                            f"{summary['step']:g} s)")
@@ -148,9 +157,29 @@ def cmd_compare(args):
     from .cosim import run_cosim
     from .reference import run_reference
     config = _config(args)
-    _, ref = run_reference(config)
-    _, cos = run_cosim(config, args.algorithm, args.step, args.extrapolation,
-                       fmu_dir=args.fmu_dir)
+    paths = {}
+    if args.out:
+        from pathlib import Path
+        folder = Path(args.out)
+        if folder.exists() and not folder.is_dir():
+            raise ConfigError(f"--out {folder}: not a folder (compare writes reference.csv, "
+                              f"cosim.csv and compare.png into it)")
+        folder.mkdir(parents=True, exist_ok=True)
+        paths = {name: folder / f"{name}.csv" for name in ("reference", "cosim")}
+    ref, failure = _recorded_run(
+        paths.get("reference"),
+        lambda sink: run_reference(config, sink=sink, progress=_progress(config, "reference")),
+        "reference-partial.csv")
+    if failure:
+        return _report_unwritten_rows(failure)
+    cos, failure = _recorded_run(
+        paths.get("cosim"),
+        lambda sink: run_cosim(config, args.algorithm, args.step, args.extrapolation,
+                               fmu_dir=args.fmu_dir, sink=sink,
+                               progress=_progress(config, "co-simulation")),
+        "cosim-partial.csv")
+    if failure:
+        return _report_unwritten_rows(failure)
     print(f"{'':24s} {'MA1 (m/s^2)':>12s} {'MZr (mm)':>12s} {'wall (s)':>9s}")
     print(f"{'reference':24s} {ref['MA1']:12.6g} {ref['MZr']:12.6g} {ref['wall_s']:9.2f}")
     label = f"{cos['algorithm']} (H={cos['step']:g} s)"
@@ -158,6 +187,10 @@ def cmd_compare(args):
     print(f"relative difference: MA1 {abs(cos['MA1'] - ref['MA1']) / ref['MA1']:.2e}, "
           f"MZr {abs(cos['MZr'] - ref['MZr']) / ref['MZr']:.2e}; "
           f"wall ratio co-sim/reference {cos['wall_s'] / ref['wall_s']:.2f}")
+    if paths:
+        from .plot import plot_histories
+        figure = plot_histories(paths.values(), paths["reference"].with_name("compare.png"))
+        print(f"wrote {paths['reference']}, {paths['cosim']} and {figure}")
     if args.json:
         print(json.dumps(dict(reference=ref, cosim=cos)))
     return 0
@@ -222,7 +255,8 @@ def build_parser():
     p.add_argument("--max-iterations", type=int, help="iterative: iteration cap (20)")
 
     p = sub.add_parser("compare", help="reference and co-simulation side by side")
-    _add_config_args(p, dt=False)
+    _add_config_args(p, dt=False, out=("DIR", "write reference.csv, cosim.csv and compare.png "
+                                              "(the two overlaid) into DIR"))
     cosim_args(p)
 
     p = sub.add_parser("verify", help="coupling error of every scheme against the reference")
@@ -239,8 +273,9 @@ def build_parser():
     p.add_argument("--out", default=None, metavar="DIR",
                    help="default: the checkout's build/fmus (master/build.py DEFAULT_DIR)")
 
-    from . import modes, sweep, toolchains
+    from . import modes, plot, sweep, toolchains
     COMMANDS.update(modes.register_commands(sub))
+    COMMANDS.update(plot.register_commands(sub))
     COMMANDS.update(sweep.register_commands(sub))
     COMMANDS.update(toolchains.register_commands(sub))
     return parser

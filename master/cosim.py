@@ -148,7 +148,7 @@ def close_slaves(slaves):
 
 
 def run_cosim(config, algorithm="jacobi", step=None, extrapolation=None, fmu_dir=None,
-              observer=None, start="loop", sink=None, **options):
+              observer=None, start="loop", sink=None, progress=None, **options):
     """Co-simulate the configured system.
 
     Parameters
@@ -160,6 +160,8 @@ def run_cosim(config, algorithm="jacobi", step=None, extrapolation=None, fmu_dir
     start : 'loop', 'generic' or 'fmpy-ssp' (module docstring)
     sink : master.results.CsvStream the recorded rows are streamed to
         (with the default observer)
+    progress : master.progress.RunProgress shown as the run goes (with the
+        default observer)
     options : passed to the algorithm (order, tolerance, max_iterations)
 
     Returns (rows, summary) like run_reference, the summary with
@@ -178,11 +180,11 @@ def run_cosim(config, algorithm="jacobi", step=None, extrapolation=None, fmu_dir
     from .build import ensure_fmus
     paths = ensure_fmus(fmu_dir)  # a build on demand is not part of the run's wall time
     wall0 = _time.perf_counter()
-    observer = observer if observer is not None else RecordingObserver(steps + 1, sink)
+    observer = observer if observer is not None else RecordingObserver(steps + 1, sink, progress)
     values = fmu_parameters(config)
     inputs = None if start == "loop" else start_inputs(config, values[0])
     max_iterations = 1
-    with recorded_run(observer):
+    with recorded_run(observer, progress):
         slaves = open_slaves(config, paths, values)
         try:
             alg = make_algorithm(algorithm, slaves, CONNECTIONS, step, extrapolation,

@@ -19,8 +19,8 @@ class RecordingObserver:
     without a lookup per column).
     """
 
-    def __init__(self, capacity, sink=None):
-        self.recorder = Recorder(capacity, sink)
+    def __init__(self, capacity, sink=None, progress=None):
+        self.recorder = Recorder(capacity, sink, progress)
         self.outputs = {src: [c for c in COLUMNS[1:] if COLUMN_SOURCE[c] == src]
                         for src in ("vehicle", "pavement")}
         self._layout = self._gather = None

@@ -112,12 +112,13 @@ class ReferenceSolver:
                              *self.w, *self.zc])
 
 
-def run_reference(config, recorder=None, sink=None):
+def run_reference(config, recorder=None, sink=None, progress=None):
     """Run the reference solver over config.simulation.duration.
 
     Returns (rows, summary) with the structured result array and a dict with
     MA1 (m/s^2), MZr (mm), wall_s, steps, modes. ``sink``: a
-    master.results.CsvStream the rows are streamed to (with a new recorder).
+    master.results.CsvStream the rows are streamed to (with a new recorder);
+    ``progress``: a master.progress.RunProgress shown as the run goes.
     On a failure or an interruption (master.interrupts) the exception gets
     ``.rows``, the rows recorded so far, all handed to the sink, and is
     re-raised.
@@ -126,8 +127,8 @@ def run_reference(config, recorder=None, sink=None):
     steps = step_count(sim.duration, sim.dt)
     wall0 = _time.perf_counter()
     solver = ReferenceSolver(config)
-    recorder = recorder if recorder is not None else Recorder(steps + 1, sink)
-    with recorded_run(recorder):
+    recorder = recorder if recorder is not None else Recorder(steps + 1, sink, progress)
+    with recorded_run(recorder, progress):
         solver.record(recorder)
         for _ in range(steps):
             interrupts.check()

@@ -3,6 +3,7 @@ two responses, and CSV output. Shared by the reference solver and the
 co-simulation observer, so both write the same columns.
 """
 import contextlib
+import fcntl
 import os
 import time as _time
 from pathlib import Path
@@ -27,10 +28,13 @@ class Recorder:
 
     ``sink`` (a :class:`CsvStream`, optional) gets the rows in blocks as they
     are recorded: once ``sink.due()`` says so, and at every ``drain()``.
+    ``progress`` (a master.progress.RunProgress, optional) is told the time
+    of every row.
     """
 
-    def __init__(self, capacity, sink=None):
+    def __init__(self, capacity, sink=None, progress=None):
         self.data = np.zeros(capacity, dtype=DTYPE)
+        self.progress = progress
         #: the same memory as a (capacity, len(COLUMNS)) float table
         self._table = self.data.view(float).reshape(capacity, len(COLUMNS))
         self.count = 0
@@ -47,6 +51,8 @@ class Recorder:
         """Append a full row given as a float sequence in COLUMNS order."""
         self._table[self.count] = row
         self.count += 1
+        if self.progress is not None:
+            self.progress.update(row[0])
         if self.sink is not None and self.sink.due(self.count - self._drained):
             self.drain()
 
@@ -61,10 +67,11 @@ class Recorder:
 
 
 @contextlib.contextmanager
-def recorded_run(recorder):
+def recorded_run(recorder, progress=None):
     """The frame of a run loop (reference solver and co-simulation) that
     records into ``recorder`` (a Recorder, or anything with rows() and
-    drain()): signals wait for the loop's interrupts.check(); numpy's
+    drain()) and shows ``progress`` (closed on the way out, before any
+    outcome is printed): signals wait for the loop's interrupts.check(); numpy's
     overflow warnings are silenced, since the run's own finiteness check
     reports a diverging state once, naming it; a SimulationError or
     Interrupted leaves with ``.rows``, the rows recorded so far; and every
@@ -76,6 +83,8 @@ def recorded_run(recorder):
             exc.rows = recorder.rows()
             raise
         finally:
+            if progress is not None:
+                progress.close()
             recorder.drain()
 
 
@@ -124,12 +133,31 @@ class CsvStream:
         self.partial = self.path if self._direct else self.path.with_name(
             self.path.name + ".partial")
         try:
-            self._file = open(self.partial, "w")
+            if self._direct:
+                self._file = open(self.partial, "w")
+            else:
+                self._file = self._create_partial()
         except OSError as exc:
             raise ConfigError(f"--out {self.path}: cannot create {self.partial}: "
                               f"{exc.strerror or exc}") from None
         self._last_flush = _time.monotonic()
         self._write(lambda: self._file.write(",".join(columns) + "\n"))
+
+    def _create_partial(self):
+        """Open ``<path>.partial`` and lock it; if another run holds that lock
+        (two runs given one --out), use ``<path>.<pid>.partial``, so the two
+        never write into one file (the last to finish owns ``path``). A
+        partial file left by a killed run holds no lock and is taken over."""
+        fd = os.open(self.partial, os.O_RDWR | os.O_CREAT, 0o666)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            self.partial = self.path.with_name(f"{self.path.name}.{os.getpid()}.partial")
+            fd = os.open(self.partial, os.O_RDWR | os.O_CREAT, 0o666)
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        os.ftruncate(fd, 0)
+        return os.fdopen(fd, "w")
 
     def _check_path(self):
         folder = self.path.parent
@@ -214,4 +242,5 @@ def write_csv(path, result):
 
 def read_csv(path):
     """Read a CSV written by write_csv back into a structured array."""
-    return np.genfromtxt(path, delimiter=",", names=True, dtype=float)
+    # a file of one row would come back as a 0-d array otherwise
+    return np.atleast_1d(np.genfromtxt(path, delimiter=",", names=True, dtype=float))

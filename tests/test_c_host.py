@@ -128,3 +128,39 @@ def test_a_python_of_another_version_is_refused(fmi_host, unzipped, tmp_path):
     assert done.returncode == 4
     built = "%d.%d" % sys.version_info[:2]
     assert f"built for Python {built}" in done.stderr and "3.99.0" in done.stderr
+
+
+REFCOUNT_PROBE = r"""
+import gc, sys
+from fmpy import read_model_description
+from fmpy.fmi2 import FMU2Slave
+folder, model, module = sys.argv[1:]
+guid = read_model_description(folder + "/modelDescription.xml").guid
+for _ in range(3):
+    fmu = FMU2Slave(guid=guid, unzipDirectory=folder, modelIdentifier=model, instanceName="i")
+    fmu.instantiate()
+    namespace = sys.modules[module].__dict__
+    gc.collect()
+    held = sum(sum(1 for x in gc.get_referents(r) if x is namespace)
+               for r in gc.get_referrers(namespace))
+    print(sys.getrefcount(namespace) - 1, held)
+    del namespace
+    fmu.freeInstance()
+"""
+
+
+@pytest.mark.parametrize("name, model", [("vehicle", "Vehicle"), ("pavement", "Pavement")])
+def test_slave_module_keeps_a_reference_count_equal_to_its_holders(name, model, unzipped):
+    """pythonfmu 0.7.0's findClass() Py_DECREFs the slave module's __dict__,
+    which it only borrowed: each instantiation left the count one lower than
+    the number of references to it (measured: 29 against 30, 42 against 44,
+    55 against 58 for three instantiations). The loader gives the reference
+    back. Reference value: the references gc finds from the dict's
+    referrers (equal to the count for any normally imported module)."""
+    probe = subprocess.run([sys.executable, "-c", REFCOUNT_PROBE, unzipped[name], model,
+                            f"{name}_slave"], capture_output=True, text=True, timeout=300)
+    assert probe.returncode == 0, probe.stderr
+    counts = [tuple(map(int, line.split())) for line in probe.stdout.split("\n") if line]
+    assert len(counts) == 3
+    for count, held in counts:
+        assert count == held

@@ -1,0 +1,106 @@
+"""``vrcosim plot``: the time histories a user looks at first, from the CSV
+files that ``reference``, ``run`` and ``compare`` write (master.results
+COLUMNS).
+
+Three panels over time: the body's vertical acceleration ab (m/s^2), the
+four tire forces Ft1-Ft4 on the pavement (kN, down positive; the dynamic
+part unless the run added the static wheel loads) and the pavement
+deflection under each tire w1-w4 (mm, down positive). Several files are overlaid (the reference and a
+co-simulation, say), each in its own line style, labelled by file name.
+
+    vrcosim plot reference.csv cosim.csv --out both.png
+"""
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from vrcommon.errors import ConfigError
+from .results import COLUMNS, TIRES
+
+#: (column names, scale to the plotted unit, y label) per panel
+PANELS = ((["ab"], 1.0, "body acceleration ab (m/s$^2$)"),
+          ([f"Ft{i}" for i in TIRES], 1e-3, "tire force Ft (kN)"),
+          ([f"w{i}" for i in TIRES], 1e3, "deflection under the tire w (mm)"))
+STYLES = ("-", "--", ":", "-.")
+REQUIRED = sorted({"time", *(name for names, _, _ in PANELS for name in names)},
+                  key=COLUMNS.index)
+
+
+def read_histories(path):
+    """The columns of a result CSV as {name: float array}, checked.
+
+    Raises ConfigError naming the file when it is missing, unreadable, not
+    a CSV of vrcosim's columns, or has no rows.
+    """
+    path = Path(path)
+    try:
+        with open(path, newline="") as fh:
+            header = fh.readline().strip().split(",")
+            missing = [name for name in REQUIRED if name not in header]
+            if missing:
+                raise ConfigError(f"{path}: not a vrcosim result CSV (no column "
+                                  f"{', '.join(missing)}; expected the header of "
+                                  f"master.results.COLUMNS)")
+            with warnings.catch_warnings():
+                # an empty table is reported below, in one line
+                warnings.simplefilter("ignore", UserWarning)
+                table = np.loadtxt(fh, delimiter=",", ndmin=2)
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: cannot read it ({exc})") from None
+    except ValueError as exc:
+        raise ConfigError(f"{path}: a row is not numbers ({exc})") from None
+    if table.shape[0] == 0:
+        raise ConfigError(f"{path}: no rows")
+    if table.shape[1] != len(header):
+        raise ConfigError(f"{path}: {table.shape[1]} values a row under a header of "
+                          f"{len(header)} columns")
+    return {name: table[:, k] for k, name in enumerate(header)}
+
+
+def plot_histories(paths, out):
+    """Draw the panels of PANELS for every file in ``paths`` into ``out`` (PNG).
+
+    Returns the path written.
+    """
+    from matplotlib.figure import Figure       # Agg, without pyplot's global state
+    histories = [(Path(p), read_histories(p)) for p in paths]
+    fig = Figure(figsize=(10, 8), layout="constrained")
+    axes = fig.subplots(len(PANELS), 1, sharex=True)
+    colours = [f"C{k}" for k in range(len(TIRES))]
+    for ax, (names, scale, label) in zip(axes, PANELS):
+        for (path, data), style in zip(histories, STYLES * len(histories)):
+            for name, colour in zip(names, colours):
+                what = f"{name}, {path.name}" if len(histories) > 1 else name
+                ax.plot(data["time"], data[name] * scale, style, color=colour, lw=1.0,
+                        label=what)
+        ax.set_ylabel(label)
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize="small", ncol=len(histories), loc="upper right")
+    axes[-1].set_xlabel("time (s)")
+    fig.suptitle(" vs ".join(path.name for path, _ in histories))
+    out = Path(out)
+    if not out.parent.is_dir():
+        raise ConfigError(f"--out {out}: the folder {out.parent} does not exist")
+    try:
+        fig.savefig(out, dpi=110)
+    except OSError as exc:
+        raise ConfigError(f"--out {out}: cannot write it ({exc.strerror or exc})") from None
+    return out
+
+
+def cmd_plot(args):
+    out = args.out or Path(args.results[0]).with_suffix(".png")
+    print(plot_histories(args.results, out))
+    return 0
+
+
+def register_commands(subparsers):
+    p = subparsers.add_parser("plot", help="draw body acceleration, tire forces and deflections "
+                                           "of one or more result CSVs (overlaid)")
+    p.add_argument("results", nargs="+", metavar="RESULT.csv",
+                   help="CSV written by reference, run or compare --out")
+    p.add_argument("--out", metavar="FILE.png", help="default: the first CSV's name with .png")
+    return {"plot": cmd_plot}
