@@ -7,7 +7,7 @@ import argparse
 import os
 import platform
 
-from master.build import ensure_fmus
+from master.export.build import ensure_fmus
 from master.config import load_config
 from master.cosim import run_cosim
 from master.reference import run_reference

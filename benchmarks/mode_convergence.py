@@ -2,7 +2,7 @@
 
 The truncation is set by a wavenumber cut-off c / l, with l = (D/K)^(1/4) the
 plate's characteristic length: NM = c L / (pi l), NN = c B / (pi l)
-(master.modes.modes_for_cutoff; ``vrcosim modes`` / master.modes.modes find
+(master.study.modes.modes_for_cutoff; ``vrcosim modes`` / master.study.modes.modes find
 the smallest cut-off within a target of the extrapolated converged MZr).
 Prints a Markdown table (docs/MODEL.md quotes it).
 
@@ -12,7 +12,7 @@ import argparse
 import time
 
 from master.config import load_config
-from master.modes import modes_for_cutoff
+from master.study.modes import modes_for_cutoff
 from master.reference import run_reference
 from pavement_fmu import Pavement
 

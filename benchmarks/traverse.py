@@ -30,7 +30,7 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-#: c = 5 on the baseline's cut-off ladder (master.modes)
+#: c = 5 on the baseline's cut-off ladder (master.study.modes)
 DEFAULT_MODES = "1823x73"
 
 
@@ -75,7 +75,7 @@ def run_child(solver, overrides, extrapolation=None):
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--modes", default=DEFAULT_MODES, metavar="NMxNN")
-    ap.add_argument("--find-modes", action="store_true", help="run master.modes.modes first")
+    ap.add_argument("--find-modes", action="store_true", help="run master.study.modes.modes first")
     ap.add_argument("--target", type=float, default=0.03)
     ap.add_argument("--dt", type=float, default=2e-3)
     ap.add_argument("--integrator", type=int, default=1)
@@ -93,14 +93,14 @@ def main(argv=None):
         child(args.child, json.loads(args.overrides_json), args.extrapolation)
         return
 
-    from master.build import ensure_fmus
+    from master.export.build import ensure_fmus
     from master.config import load_config
     from pavement_fmu import kernels
 
     base = load_config(overrides=args.set)
     nm, nn = (int(s) for s in args.modes.lower().split("x"))
     if args.find_modes:
-        from master.modes import modes
+        from master.study.modes import modes
         found = modes(args.target, base)
         nm, nn = found["NM"], found["NN"]
         print(f"modes(target={args.target}): NM x NN = {nm} x {nn} (c = {found['cutoff']}, "

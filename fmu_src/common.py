@@ -228,9 +228,6 @@ class ModelSlave(Fmi2Slave):
         self._set_index = {}
 
     # -- interface -----------------------------------------------------------------
-    #: start values that differ from the dataclass defaults (name -> value)
-    parameter_defaults = {}
-
     @classmethod
     def all_parameter_classes(cls):
         return tuple(cls.parameter_classes) + (StepParams,)
@@ -249,8 +246,7 @@ class ModelSlave(Fmi2Slave):
     def _register_parameter(self, cls, name, meta):
         kind = {float: Real, int: Integer, bool: Boolean}[meta["kind"]]
         desc = f"{meta['description']}; allowed: {describe_range(meta)}"
-        default = self.parameter_defaults.get(
-            name, next(f.default for f in dataclasses.fields(cls) if f.name == name))
+        default = next(f.default for f in dataclasses.fields(cls) if f.name == name)
         var = kind(name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
                    description=desc)
         self._add(name, default, var, meta["unit"] if kind is Real else "")

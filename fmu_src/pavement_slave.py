@@ -47,15 +47,6 @@ class Pavement(Fmi2Slave):
     """The pavement FMU; see the module docstring."""
 
     parameter_classes = (PavementParams,)
-    # Standalone default: the numpy path. A Python host that compiles the
-    # numba kernels inside this FMU and then finalizes its interpreter at
-    # exit (fmpy's command line) aborts after its results are written with
-    # glibc's "corrupted double-linked list" in about 1 run in 4 (5 of 20,
-    # 2026-12-15); a C host, where the FMU's loader never finalizes the
-    # interpreter, did not (0 of 8). docs/PERFORMANCE.md has the counts; the
-    # cause is not found. vrcosim's master sets fast_kernel from its
-    # configuration (true).
-    parameter_defaults = {"fast_kernel": False}
     inputs = (
         Signal("Ft", "N", "force of tire {i} ({tire}) on the pavement, down positive"),
         Signal("xt", "m", "contact point of tire {i} ({tire}) on the plate, along x", DEFAULT_X),

@@ -18,24 +18,70 @@ from vrcommon.errors import ConfigError, ParameterError, SimulationError, Vrcosi
 log = logging.getLogger("vrcosim")
 
 
-def _add_config_args(p, dt=True, out=("FILE.csv", "write the time histories as CSV")):
+# -- options shared by several commands ------------------------------------------------
+def _add_config_args(p, duration=None, duration_help="simulated time (s)",
+                     set_help="override one parameter (repeatable)"):
+    """--config, --set NAME=VALUE (``overrides``) and --duration, for every
+    command that takes a configuration; read back by :func:`_config`."""
     p.add_argument("--config", metavar="FILE.toml", help="TOML overriding the paper's parameters")
     p.add_argument("--set", dest="overrides", metavar="NAME=VALUE", action="append", default=[],
-                   help="override one parameter (repeatable)")
-    p.add_argument("--duration", type=float, metavar="S", help="simulated time (s)")
-    if dt:
-        p.add_argument("--dt", type=float, metavar="S", help="time step (s)")
-    p.add_argument("--out", metavar=out[0], help=out[1])
+                   help=set_help)
+    p.add_argument("--duration", type=float, default=duration, metavar="S", help=duration_help)
+
+
+def _add_dt(p):
+    p.add_argument("--dt", type=float, metavar="S", help="time step (s)")
+
+
+def _add_json(p):
     p.add_argument("--json", action="store_true", help="print a JSON summary as the last line")
 
 
-def _config(args):
+def _add_step(p):
+    p.add_argument("--step", type=float, metavar="H",
+                   help="communication step (s); default: the reference dt")
+
+
+def _add_fmu_dir(p):
+    p.add_argument("--fmu-dir", metavar="DIR", help="where the FMUs are (built if missing)")
+
+
+def _add_workers(p):
+    """--jobs and --scheduler: where the runs of a sweep go."""
+    p.add_argument("--jobs", type=int, metavar="N", help="worker processes (default: all cores)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run on this Dask distributed scheduler, e.g. tcp://host:8786")
+
+
+def _add_run_args(p, dt=True, out=("FILE.csv", "write the time histories as CSV")):
+    """The options of one solver run (reference, run, compare)."""
+    _add_config_args(p)
+    if dt:
+        _add_dt(p)
+    p.add_argument("--out", metavar=out[0], help=out[1])
+    _add_json(p)
+
+
+def _add_cosim_args(p):
+    from .cosim.algorithms import ALGORITHMS, EXTRAPOLATION_WEIGHTS
+    p.add_argument("--algorithm", default="jacobi", choices=list(ALGORITHMS))
+    _add_step(p)
+    p.add_argument("--extrapolation", type=int, choices=list(EXTRAPOLATION_WEIGHTS),
+                   help="input extrapolation order (default 0; iterative: first guess, 1)")
+    _add_fmu_dir(p)
+
+
+def _config(args, given=("duration", "dt"), defaults=None):
+    """The Config of a command's --config and --set, with the options named
+    in ``given`` (--duration, --dt) applied when given, and ``defaults``
+    ({name: value}) where --set does not name them."""
     from .config import load_config, parse_overrides
     overrides = parse_overrides(args.overrides)
-    if getattr(args, "duration", None) is not None:
-        overrides["duration"] = args.duration
-    if getattr(args, "dt", None) is not None:
-        overrides["dt"] = args.dt
+    for name in given:
+        if getattr(args, name, None) is not None:
+            overrides[name] = getattr(args, name)
+    for name, value in (defaults or {}).items():
+        overrides.setdefault(name, value)
     return load_config(args.config, overrides)
 
 
@@ -140,7 +186,7 @@ def _cosim_options(args):
 
 
 def cmd_run(args):
-    from .cosim import run_cosim
+    from .cosim.run import run_cosim
     config = _config(args)
     summary, write_failure = _recorded_run(
         args.out, lambda sink: run_cosim(config, args.algorithm, args.step, args.extrapolation,
@@ -154,7 +200,7 @@ def cmd_run(args):
 
 
 def cmd_compare(args):
-    from .cosim import run_cosim
+    from .cosim.run import run_cosim
     from .reference import run_reference
     config = _config(args)
     paths = {}
@@ -197,12 +243,10 @@ def cmd_compare(args):
 
 
 def cmd_verify(args):
-    from .verify import format_table, verify
-    if not any(o.split("=")[0].strip() == "run_in" for o in args.overrides):
-        # a short verification run compares whole histories: measure MA1 and
-        # MZr over all of it unless asked otherwise
-        args.overrides = [*args.overrides, "run_in=0"]
-    config = _config(args)
+    from .cosim.verify import format_table, verify
+    # a short verification run compares whole histories: measure MA1 and
+    # MZr over all of it unless asked otherwise
+    config = _config(args, defaults={"run_in": "0"})
     try:
         multiples = [int(m) for m in args.multiples.split(",")]
     except ValueError:
@@ -221,63 +265,188 @@ def cmd_verify(args):
 
 
 def cmd_build(args):
-    from .build import DEFAULT_DIR, build_fmus
+    from .export.build import DEFAULT_DIR, build_fmus
     for path in build_fmus(DEFAULT_DIR if args.out is None else args.out):
         print(path)
     return 0
 
 
+def cmd_modes(args):
+    """``vrcosim modes``: exit 0 when the ladder converged, 1 when it stopped
+    at --max-cutoff first (the result is then the best found)."""
+    from .study.modes import format_ladder, modes
+    config = _config(args, given=())        # --duration and --dt are the ladder's own
+    result = modes(args.target, config, duration=args.duration, integrator=args.integrator,
+                   dt=args.dt, max_cutoff=args.max_cutoff,
+                   progress=None if args.json else lambda r: print(
+                       f"  c = {r['cutoff']}: {r['NM']} x {r['NN']}, MZr = {r['MZr']:.6g} mm"
+                       + ("" if r["estimate"] is None else
+                          f", converged ~ {r['estimate']:.6g} mm (order {r['order']:.2f})"),
+                       file=sys.stderr, flush=True))
+    print(format_ladder(result))
+    status = "" if result["converged_ok"] else " (max cut-off reached before the estimate settled)"
+    print(f"smallest within {100 * args.target:g} % of the converged MZr "
+          f"{result['converged']:.6g} mm: c = {result['cutoff']}, NM = {result['NM']}, "
+          f"NN = {result['NN']} ({result['modes']} modes, MZr {result['MZr']:.6g} mm, "
+          f"{100 * result['error']:.2f} % low){status}")
+    if args.json:
+        print(json.dumps(result))
+    return 0 if result["converged_ok"] else 1
+
+
+def cmd_plot(args):
+    from pathlib import Path
+    from .plot import plot_histories
+    out = args.out or Path(args.results[0]).with_suffix(".png")
+    print(plot_histories(args.results, out))
+    return 0
+
+
+def cmd_sweep(args):
+    """``vrcosim sweep``: exit 0 when every run succeeded, 1 otherwise."""
+    from pathlib import Path
+    from .study.sweep import failed, format_rows, sweep
+    rows = sweep(args.param, args.values, solver=args.solver, algorithm=args.algorithm,
+                 overrides=args.overrides, config_path=args.config, duration=args.duration,
+                 jobs=args.jobs, out_dir=args.out, scheduler=args.scheduler)
+    print(format_rows(args.param, rows))
+    out = Path(args.out)
+    print(f"wrote {out / 'sweep.csv'} and {out / 'sweep.png'}")
+    bad = failed(rows)
+    if bad:
+        print(f"vrcosim: error: {len(bad)} of {len(rows)} runs failed (see {out / 'sweep.csv'})",
+              file=sys.stderr)
+        return 1
+    return 0
+
+
+def cmd_paper(args):
+    """``vrcosim paper``: exit 0 when every run succeeded, 1 otherwise."""
+    from .study.report import paper
+    summary = paper(out_dir=args.out, quick=args.quick, jobs=args.jobs, scheduler=args.scheduler)
+    for item in summary["conclusions"]:
+        print(f"{item['verdict']:>14s}  {item['conclusion']}")
+    print(f"wrote {summary['html']} and {summary['markdown']} "
+          f"({summary['runs']} runs, wall {summary['wall_s']:.0f} s)")
+    if summary["failed"]:
+        print(f"vrcosim: error: {summary['failed']} of {summary['runs']} runs failed "
+              f"(see the report)", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _export_config(args):
+    # the measurement window plays no part in an export (nothing is measured):
+    # a short --duration must not clash with the paper's run_in
+    return _config(args, defaults={"run_in": 0.0})
+
+
+def cmd_export_ssp(args):
+    from .export.toolchains import export_ssp
+    path = export_ssp(args.out, _export_config(args), args.step, fmu_dir=args.fmu_dir)
+    print(path)
+    return 0
+
+
+def cmd_export_container(args):
+    from .export.toolchains import export_container
+    path = export_container(args.out, _export_config(args), args.step, fmu_dir=args.fmu_dir)
+    print(path)
+    return 0
+
+
+#: subcommand -> handler(args) -> exit status
 COMMANDS = {"reference": cmd_reference, "run": cmd_run, "compare": cmd_compare,
-            "verify": cmd_verify, "build": cmd_build}
+            "verify": cmd_verify, "build": cmd_build, "modes": cmd_modes, "plot": cmd_plot,
+            "sweep": cmd_sweep, "paper": cmd_paper, "export-ssp": cmd_export_ssp,
+            "export-container": cmd_export_container}
 
 
 def build_parser():
+    from pavement_fmu.params import EXPONENTIAL, ZHAI
+    from .cosim.algorithms import ALGORITHMS
+    from .export.toolchains import DEFAULT_CONTAINER, DEFAULT_SSP
+    from .study.modes import DURATION, MAX_CUTOFF
+    from .study.sweep import SOLVERS
+
     parser = argparse.ArgumentParser(prog="vrcosim", description=__doc__.splitlines()[0])
     parser.add_argument("--debug", action="store_true", help="show tracebacks")
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("reference", help="run the paper's monolithic coupled solver")
-    _add_config_args(p)
-
-    def cosim_args(p):
-        p.add_argument("--algorithm", default="jacobi",
-                       choices=["jacobi", "gauss-seidel", "iterative"])
-        p.add_argument("--step", type=float, metavar="H",
-                       help="communication step (s); default: the reference dt")
-        p.add_argument("--extrapolation", type=int, choices=[0, 1, 2],
-                       help="input extrapolation order (default 0; iterative: first guess, 1)")
-        p.add_argument("--fmu-dir", metavar="DIR", help="where the FMUs are (built if missing)")
+    _add_run_args(p)
 
     p = sub.add_parser("run", help="co-simulate Vehicle.fmu and Pavement.fmu with fmpy")
-    _add_config_args(p, dt=False)
-    cosim_args(p)
+    _add_run_args(p, dt=False)
+    _add_cosim_args(p)
     p.add_argument("--order", metavar="A,B", help="Gauss-Seidel order, e.g. pavement,vehicle")
     p.add_argument("--tolerance", type=float, help="iterative: relative tolerance (1e-10)")
     p.add_argument("--max-iterations", type=int, help="iterative: iteration cap (20)")
 
     p = sub.add_parser("compare", help="reference and co-simulation side by side")
-    _add_config_args(p, dt=False, out=("DIR", "write reference.csv, cosim.csv and compare.png "
-                                              "(the two overlaid) into DIR"))
-    cosim_args(p)
+    _add_run_args(p, dt=False, out=("DIR", "write reference.csv, cosim.csv and compare.png "
+                                           "(the two overlaid) into DIR"))
+    _add_cosim_args(p)
 
     p = sub.add_parser("verify", help="coupling error of every scheme against the reference")
-    p.add_argument("--config", metavar="FILE.toml")
-    p.add_argument("--set", dest="overrides", metavar="NAME=VALUE", action="append", default=[])
-    p.add_argument("--duration", type=float, default=0.5, metavar="S",
-                   help="simulated time (s, default 0.5)")
+    _add_config_args(p, duration=0.5, duration_help="simulated time (s, default 0.5)")
     p.add_argument("--multiples", default="8,4,2,1", help="H as multiples of dt")
-    p.add_argument("--fmu-dir", metavar="DIR")
-    p.add_argument("--json", action="store_true")
+    _add_fmu_dir(p)
+    _add_json(p)
 
     p = sub.add_parser("build", help="build Vehicle.fmu and Pavement.fmu")
     # the folder run and compare look in, wherever vrcosim is started
     p.add_argument("--out", default=None, metavar="DIR",
-                   help="default: the checkout's build/fmus (master/build.py DEFAULT_DIR)")
+                   help="default: the checkout's build/fmus (master/export/build.py DEFAULT_DIR)")
 
-    from . import modes, plot, sweep, toolchains
-    COMMANDS.update(modes.register_commands(sub))
-    COMMANDS.update(plot.register_commands(sub))
-    COMMANDS.update(sweep.register_commands(sub))
-    COMMANDS.update(toolchains.register_commands(sub))
+    p = sub.add_parser("modes", help="smallest NM x NN whose MZr is within a target of "
+                                     "the converged value")
+    p.add_argument("--target", type=float, default=0.03, help="relative tolerance (0.03)")
+    _add_config_args(p, duration=DURATION,
+                     duration_help=f"simulated time of each run (s, default {DURATION:g})")
+    p.add_argument("--integrator", type=int, choices=[ZHAI, EXPONENTIAL], default=EXPONENTIAL,
+                   help="0 Zhai, 1 exponential (default, quick)")
+    _add_dt(p)
+    p.add_argument("--max-cutoff", type=int, default=MAX_CUTOFF, metavar="C",
+                   help=f"largest cut-off tried (default {MAX_CUTOFF})")
+    _add_json(p)
+
+    p = sub.add_parser("plot", help="draw body acceleration, tire forces and deflections "
+                                    "of one or more result CSVs (overlaid)")
+    p.add_argument("results", nargs="+", metavar="RESULT.csv",
+                   help="CSV written by reference, run or compare --out")
+    p.add_argument("--out", metavar="FILE.png", help="default: the first CSV's name with .png")
+
+    p = sub.add_parser("sweep", help="one run per value of one parameter, in parallel")
+    p.add_argument("--param", required=True, metavar="NAME", help="parameter to sweep, e.g. beta4")
+    p.add_argument("--values", required=True, metavar="SPEC",
+                   help="'0,0.5,1' or 'START:STOP:COUNT', SI units (write --values=-1:1:3 "
+                        "for a spec starting with a minus sign)")
+    p.add_argument("--solver", choices=SOLVERS, default="reference")
+    p.add_argument("--algorithm", choices=list(ALGORITHMS), default="jacobi",
+                   help="co-simulation algorithm (--solver cosim)")
+    _add_config_args(p, set_help="override one parameter of the base configuration "
+                                 "(repeatable)")
+    _add_workers(p)
+    p.add_argument("--out", default="sweep", metavar="DIR", help="output directory (sweep)")
+
+    p = sub.add_parser("paper", help="reproduce the paper's parameter study (figs. 2-11) "
+                                     "as an HTML and Markdown report")
+    p.add_argument("--out", default="report", metavar="DIR", help="output directory (report)")
+    p.add_argument("--quick", action="store_true",
+                   help="fewer points and fewer modes: minutes instead of about an hour")
+    _add_workers(p)
+
+    for name, default_out, what in (
+            ("export-ssp", DEFAULT_SSP, "write an SSP archive of the coupled FMUs "
+                                        "(fmpy, OSP libcosim)"),
+            ("export-container", DEFAULT_CONTAINER, "pack the coupled FMUs into one FMU "
+                                                    "(fmpy.container_fmu)")):
+        p = sub.add_parser(name, help=what)
+        p.add_argument("--out", default=str(default_out), metavar="FILE",
+                       help=f"where to write it (default {default_out})")
+        _add_config_args(p, duration_help="stop time of the default experiment (s)")
+        _add_step(p)
+        _add_fmu_dir(p)
     return parser
 
 

@@ -89,18 +89,3 @@ def plot_histories(paths, out):
     except OSError as exc:
         raise ConfigError(f"--out {out}: cannot write it ({exc.strerror or exc})") from None
     return out
-
-
-def cmd_plot(args):
-    out = args.out or Path(args.results[0]).with_suffix(".png")
-    print(plot_histories(args.results, out))
-    return 0
-
-
-def register_commands(subparsers):
-    p = subparsers.add_parser("plot", help="draw body acceleration, tire forces and deflections "
-                                           "of one or more result CSVs (overlaid)")
-    p.add_argument("results", nargs="+", metavar="RESULT.csv",
-                   help="CSV written by reference, run or compare --out")
-    p.add_argument("--out", metavar="FILE.png", help="default: the first CSV's name with .png")
-    return {"plot": cmd_plot}

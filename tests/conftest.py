@@ -16,7 +16,7 @@ def linear_vehicle_params():
 @pytest.fixture(scope="session")
 def fmu_dir(tmp_path_factory):
     """Both FMUs, built once per test session."""
-    from master.build import build_fmus
+    from master.export.build import build_fmus
     out = tmp_path_factory.mktemp("fmus")
     build_fmus(out)
     return out

@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from master.algorithms import (EXTRAPOLATION_WEIGHTS, Extrapolator, GaussSeidelAlgorithm,
-                               IterativeAlgorithm, JacobiAlgorithm)
+from master.cosim.algorithms import (EXTRAPOLATION_WEIGHTS, Extrapolator,
+                                     GaussSeidelAlgorithm, IterativeAlgorithm, JacobiAlgorithm)
 from master.coupling import Connection
 from vrcommon.errors import ParameterError, SimulationError
 

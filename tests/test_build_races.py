@@ -11,7 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from master import build
+from master.export import build
+from limits import HANG_TIMEOUT_S
 
 pytestmark = pytest.mark.fmu
 
@@ -20,8 +21,7 @@ ROOT = Path(__file__).resolve().parent.parent
 #: never its staleness check, can make it rebuild a planted file
 FUTURE = time.time() + 10 * 365 * 86400
 #: safety limits for a hung child only; no assertion depends on them
-BARRIER_TIMEOUT_S = 300
-JOIN_TIMEOUT_S = 600
+BARRIER_TIMEOUT_S = JOIN_TIMEOUT_S = HANG_TIMEOUT_S
 
 
 def _ensure_after_barrier(barrier, fmu_dir, build_log):
@@ -132,7 +132,7 @@ def test_cli_run_on_a_folder_of_garbage_fmus_rebuilds_them_and_runs(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "master.cli", "run", "--set", "dt=2e-4",
                            "--set", "NM=20", "--set", "NN=4", "--set", "preroll=0",
                            "--duration", "0.02", "--set", "run_in=0", "--fmu-dir", str(fmu_dir)],
-                          capture_output=True, text=True, cwd=tmp_path, timeout=300)
+                          capture_output=True, text=True, cwd=tmp_path, timeout=HANG_TIMEOUT_S)
     assert proc.returncode == 0, proc.stderr
     assert "Traceback" not in proc.stderr
     assert "rebuilding" in proc.stderr and "not a readable FMU" in proc.stderr
@@ -142,7 +142,7 @@ def test_cli_run_on_a_folder_of_garbage_fmus_rebuilds_them_and_runs(tmp_path):
 def test_the_default_fmu_folder_does_not_depend_on_the_working_directory(tmp_path):
     """Runs from two folders of one checkout share one FMU folder, the
     checkout's build/fmus, so ensure_fmus's lock covers them both."""
-    code = "from master.build import DEFAULT_DIR; print(DEFAULT_DIR)"
+    code = "from master.export.build import DEFAULT_DIR; print(DEFAULT_DIR)"
     seen = {subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                            cwd=cwd, check=True).stdout.strip() for cwd in (ROOT, tmp_path)}
     assert seen == {str(ROOT / "build" / "fmus")}

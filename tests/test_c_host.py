@@ -16,7 +16,9 @@ import numpy as np
 import pytest
 from fmpy import read_model_description
 
-from master.build import PYTHON_OVERRIDE
+from limits import HANG_TIMEOUT_S
+from system_packages import install_debian_package, skip_loudly
+from master.export.build import PYTHON_OVERRIDE
 
 pytestmark = pytest.mark.fmu
 
@@ -52,7 +54,8 @@ def host_arguments(fmu, name):
 
 def run_host(fmi_host, unzipped, model, args, env=None):
     return subprocess.run([str(fmi_host), str(unzipped), model, str(STEPS), repr(STEP), *args],
-                          env=env or CLEAN_ENV, capture_output=True, text=True, timeout=600)
+                          env=env or CLEAN_ENV, capture_output=True, text=True,
+                          timeout=HANG_TIMEOUT_S)
 
 
 def fmpy_rows(fmu, name):
@@ -158,9 +161,68 @@ def test_slave_module_keeps_a_reference_count_equal_to_its_holders(name, model, 
     back. Reference value: the references gc finds from the dict's
     referrers (equal to the count for any normally imported module)."""
     probe = subprocess.run([sys.executable, "-c", REFCOUNT_PROBE, unzipped[name], model,
-                            f"{name}_slave"], capture_output=True, text=True, timeout=300)
+                            f"{name}_slave"], capture_output=True, text=True,
+                           timeout=HANG_TIMEOUT_S)
     assert probe.returncode == 0, probe.stderr
     counts = [tuple(map(int, line.split())) for line in probe.stdout.split("\n") if line]
     assert len(counts) == 3
     for count, held in counts:
         assert count == held
+
+
+# -- memory errors at exit, seen by valgrind ------------------------------------------------------
+@pytest.fixture(scope="module")
+def valgrind():
+    path = shutil.which("valgrind")
+    if path is None and install_debian_package("valgrind"):
+        path = shutil.which("valgrind")
+    if path is None:
+        skip_loudly("the valgrind test", "valgrind is not installed, and apt-get install "
+                                         "valgrind is not possible here (it needs root)")
+    return path
+
+
+#: how valgrind's memory-error records begin
+MEMORY_ERRORS = ("Invalid", "Conditional jump", "Use of uninitialised", "Mismatched free")
+
+
+def memory_errors_in_fmu_code(log):
+    """valgrind's memory-error records whose stack passes through the FMU's
+    binaries (binaries/linux64: the loader <model>.so and pythonfmu's
+    <model>.pythonfmu.so). Records of the interpreter alone (pymalloc reads
+    past its arenas on purpose) and of the dynamic loader (its strncmp)
+    are not the FMU's."""
+    records, current = [], []
+    for line in log.splitlines():
+        body = line.split("== ", 1)[1] if line.startswith("==") and "== " in line else ""
+        if body.strip():
+            current.append(body)
+        elif current:
+            records.append("\n".join(current))
+            current = []
+    return [record for record in records
+            if record.startswith(MEMORY_ERRORS) and "/binaries/linux64/" in record]
+
+
+def test_no_memory_error_in_the_fmu_at_exit_under_valgrind(valgrind, fmi_host, fmus, unzipped,
+                                                           tmp_path):
+    """Deterministic check of the exit-time defect of pythonfmu 0.7.0
+    (docs/PERFORMANCE.md, "pythonfmu 0.7.0 at exit"): without the loader's
+    release of the PyState pointer, valgrind reports in every run, C host
+    or Python host, "Invalid read of size 4 at finalizePythonInterpreter
+    <- _dl_fini <- exit; 8 bytes inside a block of size 128 free'd". The
+    abort it causes is a matter of heap layout (tests/test_exit.py counts
+    it); this finds the write itself. Checked against a build without the
+    release: one record, that one. The defect is in pythonfmu's binary,
+    the same in both FMUs; the pavement is the FMU whose runs aborted, and
+    one FMU is enough at about a minute and a half under valgrind."""
+    name, model = "pavement", "Pavement"
+    log = tmp_path / "valgrind.log"
+    args = host_arguments(fmus[name], name)
+    done = subprocess.run([valgrind, "--num-callers=30", f"--log-file={log}", str(fmi_host),
+                           str(unzipped[name]), model, "5", repr(STEP), *args],
+                          env=CLEAN_ENV, capture_output=True, text=True, timeout=HANG_TIMEOUT_S)
+    assert done.returncode == 0, done.stderr[-2000:]
+    text = log.read_text()
+    assert "ERROR SUMMARY" in text                      # valgrind ran to the end
+    assert memory_errors_in_fmu_code(text) == []

@@ -7,7 +7,7 @@ import pytest
 from master.config import load_config
 from master.cosim import run_cosim
 from master.reference import run_reference
-from master.verify import verify
+from master.cosim.verify import verify
 from vrcommon.errors import SimulationError
 
 pytestmark = pytest.mark.fmu

@@ -23,6 +23,7 @@ import numpy as np
 import pytest
 
 from master.results import COLUMNS
+from limits import HANG_TIMEOUT_S
 
 VRCOSIM = str(Path(sys.executable).parent / "vrcosim")
 DT = 2e-4
@@ -33,7 +34,7 @@ SMALL = ["--set", "NM=40", "--set", "NN=8", "--set", "preroll=0", "--set", "run_
 #: still going whenever the signal comes
 LONG = ["--duration", "20"]
 DIVERGING = ["--set", "A_r=200", "--duration", "0.3"]      # diverges at t = 0.186 s
-TIMEOUT = 120
+TIMEOUT = HANG_TIMEOUT_S
 
 
 def command(name, fmu_dir):

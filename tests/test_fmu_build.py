@@ -22,6 +22,7 @@ from fmu_src.common import StepParams
 from master.config import SimulationParams, load_config
 from pavement_fmu import Pavement as PavementModel, PavementParams, plate_section
 from vehicle_fmu import Vehicle as VehicleModel, VehicleParams
+from limits import HANG_TIMEOUT_S
 
 pytestmark = pytest.mark.fmu
 
@@ -38,20 +39,13 @@ def test_fmu_validates_without_problems(fmus, name):
     assert validate_fmu(str(fmus[name])) == []
 
 
-#: where a slave starts a parameter elsewhere than its dataclass; the source is
-#: the README ("Alone, Pavement.fmu starts with `fast_kernel = false`"), not the slave
-SLAVE_DEFAULTS = {"vehicle": {}, "pavement": {"fast_kernel": False}}
-
-
-def test_pavement_slave_states_its_own_defaults():
-    from fmu_src.pavement_slave import Pavement as PavementSlave
+def test_pavement_fmu_alone_starts_with_the_fast_kernel(fmus):
+    """The README promises it (the exit abort that made the numpy path the
+    standalone default is fixed in the loader, tests/test_exit.py)."""
     readme = (ROOT / "README.md").read_text()
-    assert "Pavement.fmu starts with `fast_kernel = false`" in readme
-    # the dataclass field's own default, read from the class body's field
-    # objects, not from the slave: the slave's entry must change something
-    dataclass_default = {f.name: f.default for f in dataclasses.fields(PavementParams)}
-    assert dataclass_default["fast_kernel"] is True
-    assert PavementSlave.parameter_defaults == SLAVE_DEFAULTS["pavement"]
+    assert "Alone, Pavement.fmu starts with `fast_kernel = true`" in readme
+    variables = {v.name: v for v in read_model_description(str(fmus["pavement"])).modelVariables}
+    assert variables["fast_kernel"].start == "true"
 
 
 @pytest.mark.parametrize("name, params",
@@ -68,9 +62,7 @@ def test_every_parameter_is_an_fmi_parameter_with_unit_and_description(fmus, nam
         assert field.metadata["description"] in v.description
         if kind is float:
             assert v.unit == field.metadata["unit"] and v.unit in units
-        # a slave may start a parameter elsewhere than the dataclass (stated
-        # in its parameter_defaults, e.g. the pavement's fast_kernel)
-        default = SLAVE_DEFAULTS[name].get(field.name, field.default)
+        default = field.default
         assert str(v.start).lower() == str(default).lower() or \
             float(v.start) == pytest.approx(default, rel=1e-15)
     assert variables["step"].start == str(STEP) and variables["step"].unit == "s"
@@ -129,7 +121,7 @@ def test_fmus_run_from_their_own_resources(fmus, tmp_path):
     """)
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     run = subprocess.run([sys.executable, "-c", script], cwd=tmp_path, env=env,
-                         capture_output=True, text=True, timeout=60)
+                         capture_output=True, text=True, timeout=HANG_TIMEOUT_S)
     assert run.returncode == 0, run.stderr
     files = json.loads(run.stdout.strip().splitlines()[-1])
     for module, file in files.items():
@@ -141,7 +133,8 @@ def test_fmus_run_from_their_own_resources(fmus, tmp_path):
         cli = subprocess.run([str(fmpy_cli), "simulate", str(fmus[name]), "--stop-time", "1",
                               "--input-file", str(DATA / f"{name}_input.csv"),
                               "--output-file", str(out), *extra],
-                             cwd=tmp_path, env=env, capture_output=True, text=True, timeout=60)
+                             cwd=tmp_path, env=env, capture_output=True, text=True,
+                             timeout=HANG_TIMEOUT_S)
         assert cli.returncode == 0, cli.stderr
         assert np.isfinite(np.loadtxt(out, delimiter=",", skiprows=1)).all()
 
@@ -290,8 +283,8 @@ def test_vehicle_step_is_the_models_substeps(instance):
 
 
 def test_pavement_step_is_the_models_substeps(instance):
-    # the plain model on the FMU's own start values (numpy path alone)
-    params = PavementParams(**SMALL_MODES, **SLAVE_DEFAULTS["pavement"])
+    # the plain model on the FMU's own start values (the dataclass defaults)
+    params = PavementParams(**SMALL_MODES)
     model = PavementModel(params)
     x0 = np.array([283.29, 278.52, 283.29, 278.52])
     y = np.array([10.1, 10.2, 13.9, 13.8])

@@ -346,7 +346,7 @@ def test_exponential_converges_at_second_order_in_dt(zhai_fine):
 
 # -- mode count ----------------------------------------------------------------------------
 def test_richardson_recovers_a_power_law_limit():
-    from master.modes import richardson
+    from master.study.modes import richardson
     c = np.array([2.0, 3.0, 4.0])
     for p in (1.0, 2.0, 2.7):
         limit, order = richardson(list(c), list(0.0223 - 0.013 * c ** -p))
@@ -358,7 +358,7 @@ def test_richardson_recovers_a_power_law_limit():
 
 
 def test_modes_for_cutoff_is_the_ladder_of_the_baseline():
-    from master.modes import characteristic_length, modes_for_cutoff
+    from master.study.modes import characteristic_length, modes_for_cutoff
     cfg = load_config()
     assert characteristic_length(cfg.pavement) == pytest.approx(0.524, abs=1e-3)
     assert modes_for_cutoff(cfg, 4) == (1458, 58)
@@ -374,9 +374,9 @@ def test_modes_finds_the_cutoff_on_a_small_plate(capsys):
     needs two Richardson estimates, so at least four cut-offs. Up to eight
     were allowed and the run stopped on its own, so the command must exit 0;
     capped at three, no run can meet the rule, so it must exit 1."""
-    import argparse
     import json
-    from master.modes import modes, register_commands
+    from master import cli
+    from master.study.modes import modes
     small = ["L=30", "B=6", "x0=15", "y0=3", "preroll=0.3", "run_in=0.1"]
     cfg = load_config(overrides=small)
     result = modes(0.05, cfg, duration=0.3, max_cutoff=8)
@@ -384,8 +384,8 @@ def test_modes_finds_the_cutoff_on_a_small_plate(capsys):
     assert [r["cutoff"] for r in result["ladder"]][:3] == [1, 2, 3]
     assert all(r["modes"] == r["NM"] * r["NN"] for r in result["ladder"])
     assert 4 <= len(result["ladder"]) < 8 and result["converged_ok"]
-    parser = argparse.ArgumentParser()
-    handlers = register_commands(parser.add_subparsers(dest="command"))
+    parser = cli.build_parser()
+    handlers = cli.COMMANDS
 
     def command(max_cutoff):
         capsys.readouterr()

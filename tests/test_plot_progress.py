@@ -14,6 +14,7 @@ from master.plot import plot_histories, read_histories
 from master.progress import RunProgress
 from master.results import COLUMNS, CsvStream, read_csv
 from vrcommon.errors import ConfigError
+from limits import HANG_TIMEOUT_S
 
 VRCOSIM = str(Path(sys.executable).parent / "vrcosim")
 SMALL = ["--set", "NM=40", "--set", "NN=4", "--set", "preroll=0", "--set", "run_in=0",
@@ -21,7 +22,8 @@ SMALL = ["--set", "NM=40", "--set", "NN=4", "--set", "preroll=0", "--set", "run_
 
 
 def vrcosim(*args, cwd):
-    return subprocess.run([VRCOSIM, *args], capture_output=True, text=True, cwd=cwd, timeout=300)
+    return subprocess.run([VRCOSIM, *args], capture_output=True, text=True, cwd=cwd,
+                          timeout=HANG_TIMEOUT_S)
 
 
 # -- plot ---------------------------------------------------------------------------------------

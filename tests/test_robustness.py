@@ -33,6 +33,7 @@ from vehicle_fmu import Vehicle as VehicleModel, VehicleParams
 from vrcommon.errors import SimulationError
 from vrcommon.integrators import ZhaiState
 from vrcommon.params import describe_range, field_specs
+from limits import HANG_TIMEOUT_S
 
 ROOT = Path(__file__).resolve().parent.parent
 SMALL_MODES = dict(NM=40, NN=8)
@@ -282,7 +283,7 @@ def vrcosim(*args, cwd, tmpdir=None):
     if tmpdir is not None:
         env["TMPDIR"] = str(tmpdir)
     return subprocess.run([sys.executable, "-m", "master.cli", *args], capture_output=True,
-                          text=True, cwd=cwd, env=env, timeout=120)
+                          text=True, cwd=cwd, env=env, timeout=HANG_TIMEOUT_S)
 
 
 def _error_line(proc):

@@ -1,12 +1,12 @@
-"""Parameter sweeps (master.sweep) and the verdict logic of the paper report."""
-import argparse
+"""Parameter sweeps (master.study.sweep) and the verdict logic of the paper report."""
 import math
 
 import numpy as np
 import pytest
 
-from master import report
-from master.sweep import failed, parse_values, read_table, register_commands, sweep
+from master import cli
+from master.study import report
+from master.study.sweep import failed, parse_values, read_table, sweep
 from vrcommon.errors import ParameterError
 
 #: a few hundred modes and 0.6 s: about half a second per run
@@ -131,9 +131,9 @@ def test_dask_cluster_gives_the_same_table(beta4_sweep, tmp_path):
 
 
 def test_sweep_command_exits_non_zero_when_a_run_failed(tmp_path, capsys):
-    parser = argparse.ArgumentParser()
-    handlers = register_commands(parser.add_subparsers(dest="command"))
-    assert set(handlers) == {"sweep", "paper"}
+    parser = cli.build_parser()
+    handlers = cli.COMMANDS
+    assert {"sweep", "paper"} <= set(handlers)
     argv = ["sweep", "--param", "beta4", "--values", "0.2,1.5", "--jobs", "2",
             "--out", str(tmp_path)] + [f"--set={k}={v}" for k, v in CHEAP.items()]
     args = parser.parse_args(argv)

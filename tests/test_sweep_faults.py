@@ -1,4 +1,4 @@
-"""Faults of a sweep (master.sweep): signals to the command, a worker that
+"""Faults of a sweep (master.study.sweep): signals to the command, a worker that
 dies, a scheduler that is not there.
 
 * SIGTERM and Ctrl-C to ``vrcosim sweep`` end it with 143 and 130 and one
@@ -18,16 +18,17 @@ from pathlib import Path
 
 import pytest
 
-from master import sweep as sweep_module
-from master.sweep import read_table, sweep
+from master.study import sweep as sweep_module
+from master.study.sweep import read_table, sweep
 from vrcommon.errors import ParameterError
+from limits import HANG_TIMEOUT_S
 
 VRCOSIM = str(Path(sys.executable).parent / "vrcosim")
 #: a small plate and a long simulated time: each run takes seconds, so runs
 #: are still going whenever the signal comes
 SLOW = ["--set", "NM=60", "--set", "NN=6", "--set", "preroll=0", "--duration", "4"]
 CHEAP = dict(NM=60, NN=6, duration=0.6, run_in=0.1, preroll=2.0, dt=5e-4)
-TIMEOUT = 120
+TIMEOUT = HANG_TIMEOUT_S
 
 
 def processes_mentioning(text):

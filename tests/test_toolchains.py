@@ -5,11 +5,8 @@ under fmpy's command line, each against our master's Jacobi scheme at the
 same communication step; OMSimulator's annotation in the SSD."""
 import json
 import os
-import shutil
 import subprocess
 import sys
-import textwrap
-import warnings
 import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
@@ -20,12 +17,14 @@ from fmpy import read_model_description
 from fmpy.ssp.ssd import read_ssd
 from fmpy.validation import validate_fmu
 
-from master import toolchains
 from master.config import load_config
-from master.coupling import CONNECTIONS
 from master.cosim import run_cosim
+from master.coupling import CONNECTIONS
+from master.export import toolchains
 from master.results import COLUMNS, read_csv
 from vrcommon.errors import SimulationError, VrcosimError
+from limits import HANG_TIMEOUT_S
+from system_packages import install_debian_package, skip_loudly
 
 pytestmark = pytest.mark.fmu
 
@@ -188,21 +187,8 @@ ECOS_RTOL = 1e-12
 ECOS_ENV = {"PATH": "/usr/bin:/bin"}
 
 
-def _install_debian_package(package):
-    """apt-get install ``package`` when this is root with apt-get (CI is);
-    False otherwise."""
-    if shutil.which("apt-get") is None or os.geteuid() != 0:
-        return False
-    env = {**os.environ, "DEBIAN_FRONTEND": "noninteractive"}
-    for command in (["apt-get", "update", "-qq"], ["apt-get", "install", "-y", "-qq", package]):
-        if subprocess.run(command, env=env, capture_output=True, timeout=600).returncode != 0:
-            return False
-    return True
-
-
 def _skip_loudly(reason):
-    warnings.warn(f"ecos tests skipped: {reason}")
-    pytest.skip(reason)
+    skip_loudly("ecos tests", reason)
 
 
 @pytest.fixture(scope="module")
@@ -220,7 +206,7 @@ def ecos():
     except VrcosimError as exc:
         if "libtbb12" not in str(exc):
             raise
-        if not _install_debian_package("libtbb12"):
+        if not install_debian_package("libtbb12"):
             _skip_loudly(f"{exc}, and apt-get install libtbb12 is not possible here "
                          "(it needs root and apt-get)")
         toolchains.ecos_version(path)
@@ -231,7 +217,8 @@ def ecos():
 def ecos_run(ecos, ssp, tmp_path_factory):
     """The SSP under ``ecos simulate`` in a clean environment: (rows, CSV)."""
     out = tmp_path_factory.mktemp("ecos")
-    rows = toolchains.run_ecos(ssp, env=ECOS_ENV, executable=ecos, timeout=300, csv_dir=out)
+    rows = toolchains.run_ecos(ssp, env=ECOS_ENV, executable=ecos, timeout=HANG_TIMEOUT_S,
+                               csv_dir=out)
     return rows, out / f"{Path(ssp).stem}.csv"
 
 
@@ -295,7 +282,7 @@ def container(config, fmu_dir, tmp_path_factory):
 
 def fmpy_cli(*args, cwd):
     return subprocess.run([str(Path(sys.executable).with_name("fmpy")), *args], cwd=cwd,
-                          capture_output=True, text=True, timeout=120)
+                          capture_output=True, text=True, timeout=HANG_TIMEOUT_S)
 
 
 def test_container_fmu_validates(container, tmp_path):
@@ -323,36 +310,20 @@ def test_fmpy_command_line_runs_the_container_as_our_jacobi(container, jacobi, t
 
 
 # -- command line -------------------------------------------------------------------------
-#: ``vrcosim`` with the two commands registered as master/cli.py will
-#: (a no-op once it does)
-CLI = textwrap.dedent("""
-    import argparse, sys
-    from master import cli, toolchains
-    build = cli.build_parser
-
-    def build_parser():
-        parser = build()
-        if "export-ssp" not in cli.COMMANDS:
-            sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
-            cli.COMMANDS.update(toolchains.register_commands(sub))
-        return parser
-
-    cli.build_parser = build_parser
-    sys.exit(cli.main(sys.argv[1:]))
-""")
-
-
 def vrcosim(*args, cwd):
-    return subprocess.run([sys.executable, "-c", CLI, *args], capture_output=True, text=True,
-                          cwd=cwd, timeout=120)
+    return subprocess.run([sys.executable, "-m", "master.cli", *args], capture_output=True,
+                          text=True, cwd=cwd, timeout=HANG_TIMEOUT_S)
 
 
 def test_register_commands_returns_both_handlers():
-    import argparse
-    parser = argparse.ArgumentParser()
-    handlers = toolchains.register_commands(parser.add_subparsers(dest="command"))
-    assert set(handlers) == {"export-ssp", "export-container"}
+    """The CLI (master/cli.py) has a handler for both export commands."""
+    from master import cli
+    parser = cli.build_parser()
+    assert {"export-ssp", "export-container"} <= set(cli.COMMANDS)
+    assert cli.COMMANDS["export-ssp"] is cli.cmd_export_ssp
+    assert cli.COMMANDS["export-container"] is cli.cmd_export_container
     args = parser.parse_args(["export-ssp", "--set", "NM=4", "--step", "1e-3"])
+    assert args.command == "export-ssp"
     assert args.out == str(toolchains.DEFAULT_SSP) and args.overrides == ["NM=4"]
     assert args.step == 1e-3
 

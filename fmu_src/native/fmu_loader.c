@@ -629,6 +629,7 @@ typedef void (*FreeInstanceFunction)(fmi2Component);
 static struct {
     InstantiateFunction fmi2Instantiate;
     FreeInstanceFunction fmi2FreeInstance;
+    void (*finalizePythonInterpreter)(void); /* pythonfmu's; NULL if it has none */
 #define DECLARE(ret, name, params) ret(*name) params;
     FMI_FUNCTIONS(DECLARE)
 #undef DECLARE
@@ -659,6 +660,7 @@ static int load_slave_library(const Reporter *to)
     RESOLVE(void, fmi2FreeInstance, (fmi2Component))
     FMI_FUNCTIONS(RESOLVE)
 #undef RESOLVE
+    slave.finalizePythonInterpreter = (void (*)(void))dlsym(lib, "finalizePythonInterpreter");
     slave_loaded = 1;
     return 1;
 }
@@ -732,8 +734,29 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String instance_name, fmi2Type type, fm
     channel->take(NULL, 0);
     /* pythonfmu logs only with logging on: it always logs here, and the
      * filter above applies the host's choice */
+    /* pythonfmu 0.7.0 holds its PyState in a std::shared_ptr at namespace
+     * scope and also resets that pointer from an __attribute__((destructor))
+     * function. Its library is never unloaded, so both run at exit(): the
+     * shared_ptr's destructor (an atexit handler) frees the control block,
+     * then _dl_fini calls the destructor function, whose reset decrements
+     * the use count inside the freed block (valgrind: an invalid access in
+     * finalizePythonInterpreter, 8 bytes into a freed block of 128 bytes
+     * allocated in createInstance). When glibc has put that chunk in a bin,
+     * the decrement breaks its links, and a later free() aborts with
+     * "corrupted double-linked list" (in a Python host about 1 run in 3 with
+     * the numba kernel). Here the PyState does nothing: the interpreter runs
+     * before pythonfmu is called, so the PyState's thread finds it running
+     * and returns at once, with nothing to finalize. So the loader empties
+     * the pointer (joining that finished thread) right after each
+     * instantiation, through pythonfmu's own finalizePythonInterpreter(),
+     * under the lock so that no other instantiation is in createInstance
+     * meanwhile; at exit there is no control block left to touch. */
+    pthread_mutex_lock(&start_lock);
     self->inner = slave.fmi2Instantiate(self->instance_name, type, guid, resource_location,
                                         &self->to_loader, visible, 1);
+    if (slave.finalizePythonInterpreter)
+        slave.finalizePythonInterpreter();
+    pthread_mutex_unlock(&start_lock);
     give_back_module_reference(resources);
     char text[MESSAGE_MAX];
     if (channel->take(text, sizeof text))

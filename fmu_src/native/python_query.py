@@ -1,7 +1,7 @@
 """What an FMU's loader needs to know of a Python interpreter, three lines:
 its major.minor version, its shared libpython (empty when it has none) and
 its full version. Run as ``python -I python_query.py`` by vrcosim build
-(master/build.py) and, when VRCOSIM_FMU_PYTHON names another interpreter, by
+(master/export/build.py) and, when VRCOSIM_FMU_PYTHON names another interpreter, by
 the FMU's loader (fmu_src/native/fmu_loader.c)."""
 import os
 import sys

@@ -2,7 +2,7 @@
 from the algorithms (they read slaves, never step them)."""
 import numpy as np
 
-from .results import COLUMNS, Recorder
+from ..results import COLUMNS, Recorder
 
 #: where each recorded column comes from
 COLUMN_SOURCE = {name: ("pavement" if name[:1] == "w" or name.startswith("zc") else "vehicle")
@@ -15,7 +15,7 @@ class RecordingObserver:
     ``outputs`` ({slave: [output, ...]}) is what it needs; the algorithm reads
     those together with the exchanged outputs, in one call per slave and
     step, and hands them over as {slave: {output: value}} (a mapping per
-    slave; master.algorithms.OutputValues, whose arrays are gathered here
+    slave; master.cosim.algorithms.OutputValues, whose arrays are gathered here
     without a lookup per column).
     """
 

@@ -14,15 +14,15 @@
 * :func:`simulate_ssp_fmpy`, :func:`run_libcosim`, :func:`run_ecos` (the
   ``ecos`` command line of the PyPI package ecospy) run them and return rows
   with the columns of master.results, to compare with master.cosim.run_cosim.
-* :func:`register_commands` adds ``vrcosim export-ssp`` and
-  ``vrcosim export-container``.
+* ``vrcosim export-ssp`` and ``vrcosim export-container`` (master/cli.py)
+  call :func:`export_ssp` and :func:`export_container`.
 
-The parameter set is everything master.cosim.fmu_parameters gives (physical
-parameters, internal step, the vehicle's pre-rolled start state) plus the
-**start values of the inputs** that the start-up loop of master.cosim.initialize
-would end with (master.cosim.start_inputs). With those the FMUs start
-consistently under any master, including one that exchanges nothing in
-initialization mode.
+The parameter set is everything master.cosim.run.fmu_parameters gives
+(physical parameters, internal step, the vehicle's pre-rolled start state)
+plus the **start values of the inputs** that the start-up loop of
+master.cosim.run.initialize would end with (master.cosim.run.start_inputs).
+With those the FMUs start consistently under any master, including one that
+exchanges nothing in initialization mode.
 """
 import csv
 import importlib.util
@@ -41,9 +41,9 @@ from xml.etree import ElementTree as ET
 import numpy as np
 
 from vrcommon.errors import ParameterError, SimulationError, VrcosimError
-from .coupling import CONNECTIONS
-from .observers import COLUMN_SOURCE
-from .results import COLUMNS, DTYPE
+from ..coupling import CONNECTIONS
+from ..cosim.observers import COLUMN_SOURCE
+from ..results import COLUMNS, DTYPE
 
 NAME = "Coupled"
 COMPONENTS = {"vehicle": "Vehicle", "pavement": "Pavement"}     # instance -> FMU stem
@@ -76,7 +76,7 @@ def _q(tag):
 
 # -- what the exports carry ---------------------------------------------------------
 def _config_and_step(config, step):
-    from .config import load_config
+    from ..config import load_config
     config = load_config() if config is None else config
     step = config.simulation.dt if step is None else float(step)
     if not step > 0:
@@ -89,9 +89,9 @@ def _config_and_step(config, step):
 
 def fmu_values(config):
     """{"vehicle": {name: value}, "pavement": {...}}: every FMU parameter
-    (master.cosim.fmu_parameters) and the start values of the inputs
-    (master.cosim.start_inputs)."""
-    from .cosim import fmu_parameters, start_inputs
+    (master.cosim.run.fmu_parameters) and the start values of the inputs
+    (master.cosim.run.start_inputs)."""
+    from ..cosim.run import fmu_parameters, start_inputs
     vehicle, pavement = fmu_parameters(config)
     try:
         inputs = start_inputs(config, vehicle)
@@ -600,7 +600,7 @@ def export_container(out=DEFAULT_CONTAINER, config=None, step=None, fmu_dir=None
         fmiVersion="2.0", modelName=NAME, instantiationToken=f"{{{uuid.uuid4()}}}",
         description="Vehicle.fmu and Pavement.fmu coupled (Jacobi, fixed step), "
                     "vehicle-road-cosim",
-        generationTool="vehicle-road-cosim master/toolchains.py with fmpy.container_fmu",
+        generationTool="vehicle-road-cosim master/export/toolchains.py with fmpy.container_fmu",
         coSimulation=CoSimulation(modelIdentifier="container_fmu", fixedInternalStepSize=step,
                                   canHandleVariableCommunicationStepSize=True),
         defaultExperiment=DefaultExperiment(startTime="0",
@@ -684,52 +684,3 @@ def max_relative_difference(rows, reference, floor=1e-12):
                     floor)
         out[name] = float(np.abs(a - b).max() / scale)
     return out
-
-
-# -- command line ---------------------------------------------------------------------------
-def _add_export_args(p, default_out):
-    p.add_argument("--out", default=str(default_out), metavar="FILE",
-                   help=f"where to write it (default {default_out})")
-    p.add_argument("--config", metavar="FILE.toml", help="TOML overriding the paper's parameters")
-    p.add_argument("--set", dest="overrides", metavar="NAME=VALUE", action="append", default=[],
-                   help="override one parameter (repeatable)")
-    p.add_argument("--duration", type=float, metavar="S",
-                   help="stop time of the default experiment (s)")
-    p.add_argument("--step", type=float, metavar="H",
-                   help="communication step (s); default: the reference dt")
-    p.add_argument("--fmu-dir", metavar="DIR", help="where the FMUs are (built if missing)")
-
-
-def _export_config(args):
-    from .config import load_config, parse_overrides
-    overrides = parse_overrides(args.overrides)
-    if args.duration is not None:
-        overrides["duration"] = args.duration
-    # the measurement window plays no part in an export (nothing is measured):
-    # a short --duration must not clash with the paper's run_in
-    overrides.setdefault("run_in", 0.0)
-    return load_config(args.config, overrides)
-
-
-def cmd_export_ssp(args):
-    path = export_ssp(args.out, _export_config(args), args.step, fmu_dir=args.fmu_dir)
-    print(path)
-    return 0
-
-
-def cmd_export_container(args):
-    path = export_container(args.out, _export_config(args), args.step, fmu_dir=args.fmu_dir)
-    print(path)
-    return 0
-
-
-def register_commands(subparsers):
-    """Add ``export-ssp`` and ``export-container`` to the CLI's subparsers;
-    returns {command: handler(args) -> exit status}."""
-    p = subparsers.add_parser("export-ssp", help="write an SSP archive of the coupled FMUs "
-                                                 "(fmpy, OSP libcosim)")
-    _add_export_args(p, DEFAULT_SSP)
-    p = subparsers.add_parser("export-container", help="pack the coupled FMUs into one FMU "
-                                                       "(fmpy.container_fmu)")
-    _add_export_args(p, DEFAULT_CONTAINER)
-    return {"export-ssp": cmd_export_ssp, "export-container": cmd_export_container}

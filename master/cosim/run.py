@@ -8,7 +8,7 @@ reference solver's columns at every communication point.
 
 How the run starts (``start``): ``"loop"`` (default) runs the start-up loop
 in initialization mode; ``"generic"`` starts the way a generic master does
-with an exported system (master/toolchains.py): the FMU inputs get the start
+with an exported system (master/export/toolchains.py): the FMU inputs get the start
 values the loop would end with (``start_inputs``), initialization mode is
 left at once, and the first step's inputs are the outputs read after it;
 ``"fmpy-ssp"`` is ``"generic"`` with the first step's inputs 0, as fmpy
@@ -22,13 +22,13 @@ import numpy as np
 from vrcommon.errors import ParameterError, SimulationError
 from vehicle_fmu import Vehicle
 from pavement_fmu import Pavement, RoadProfile
-from . import interrupts
+from .. import interrupts
 from .algorithms import make_algorithm
-from .config import step_count
-from .coupling import CONNECTIONS, FORCES, PAVEMENT_TO_VEHICLE, POSITIONS, consistent_start
+from ..config import step_count
+from ..coupling import CONNECTIONS, FORCES, PAVEMENT_TO_VEHICLE, POSITIONS, consistent_start
 from .observers import RecordingObserver
-from .reference import preroll_vehicle
-from .results import recorded_run, responses
+from ..reference import preroll_vehicle
+from ..results import recorded_run, responses
 
 VEHICLE_START = ["start_zb", "start_theta", "start_phi", "start_zt1", "start_zt2", "start_zt3",
                  "start_zt4"]
@@ -177,7 +177,7 @@ def run_cosim(config, algorithm="jacobi", step=None, extrapolation=None, fmu_dir
     steps = step_count(sim.duration, step, "step")
     if start not in START_MODES:
         raise ParameterError(f"unknown start {start!r} (known: {', '.join(START_MODES)})")
-    from .build import ensure_fmus
+    from ..export.build import ensure_fmus
     paths = ensure_fmus(fmu_dir)  # a build on demand is not part of the run's wall time
     wall0 = _time.perf_counter()
     observer = observer if observer is not None else RecordingObserver(steps + 1, sink, progress)

@@ -33,7 +33,8 @@ from vrcommon.errors import VrcosimError
 
 log = logging.getLogger(__name__)
 
-ROOT = Path(__file__).resolve().parent.parent
+#: the checkout (or site-packages): master/export/build.py is three levels down
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _default_dir():

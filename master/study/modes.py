@@ -24,12 +24,10 @@ By default the runs use the exponential integrator (integrator = 1) at
 dt = 1 ms, whose MZr agrees with Zhai's at converged steps to about 1e-4
 (docs/PERFORMANCE.md): a ladder up to c = 6 costs seconds, not minutes.
 
-Command line (wired into master/cli.py through :func:`register_commands`)::
+Command line (master/cli.py)::
 
     vrcosim modes --target 0.03 [--set NAME=VALUE ...] [--duration S]
 """
-import json
-import sys
 import time
 
 import numpy as np
@@ -37,8 +35,8 @@ import numpy as np
 from pavement_fmu import Pavement, PavementParams
 from pavement_fmu.params import EXPONENTIAL, ZHAI
 from vrcommon.errors import ParameterError
-from .config import load_config, parse_overrides
-from .reference import run_reference
+from ..config import load_config
+from ..reference import run_reference
 
 #: default step of the exponential ladder runs (s)
 EXPONENTIAL_DT = 1.0e-3
@@ -178,49 +176,3 @@ def format_ladder(result):
                      f"| {r['MZr']:.5f} | {r['MA1']:.5f} | {est} | {order} | "
                      f"{r['wall_s']:.1f} |")
     return "\n".join(lines)
-
-
-# -- command line ----------------------------------------------------------------------
-def cmd_modes(args):
-    """``vrcosim modes``: exit 0 when the ladder converged, 1 when it stopped
-    at --max-cutoff first (the result is then the best found)."""
-    overrides = parse_overrides(args.overrides)
-    config = load_config(args.config, overrides)
-    result = modes(args.target, config, duration=args.duration, integrator=args.integrator,
-                   dt=args.dt, max_cutoff=args.max_cutoff,
-                   progress=None if args.json else lambda r: print(
-                       f"  c = {r['cutoff']}: {r['NM']} x {r['NN']}, MZr = {r['MZr']:.6g} mm"
-                       + ("" if r["estimate"] is None else
-                          f", converged ~ {r['estimate']:.6g} mm (order {r['order']:.2f})"),
-                       file=sys.stderr, flush=True))
-    print(format_ladder(result))
-    status = "" if result["converged_ok"] else " (max cut-off reached before the estimate settled)"
-    print(f"smallest within {100 * args.target:g} % of the converged MZr "
-          f"{result['converged']:.6g} mm: c = {result['cutoff']}, NM = {result['NM']}, "
-          f"NN = {result['NN']} ({result['modes']} modes, MZr {result['MZr']:.6g} mm, "
-          f"{100 * result['error']:.2f} % low){status}")
-    if args.json:
-        print(json.dumps(result))
-    return 0 if result["converged_ok"] else 1
-
-
-def register_commands(subparsers):
-    """Add the ``modes`` subcommand to an argparse subparsers object.
-
-    Returns {"modes": handler}; handler(args) returns the exit code.
-    """
-    p = subparsers.add_parser("modes", help="smallest NM x NN whose MZr is within a target of "
-                                            "the converged value")
-    p.add_argument("--target", type=float, default=0.03, help="relative tolerance (0.03)")
-    p.add_argument("--config", metavar="FILE.toml", help="TOML overriding the paper's parameters")
-    p.add_argument("--set", dest="overrides", metavar="NAME=VALUE", action="append", default=[],
-                   help="override one parameter (repeatable)")
-    p.add_argument("--duration", type=float, default=DURATION, metavar="S",
-                   help=f"simulated time of each run (s, default {DURATION:g})")
-    p.add_argument("--integrator", type=int, choices=[ZHAI, EXPONENTIAL], default=EXPONENTIAL,
-                   help="0 Zhai, 1 exponential (default, quick)")
-    p.add_argument("--dt", type=float, metavar="S", help="time step (s)")
-    p.add_argument("--max-cutoff", type=int, default=MAX_CUTOFF, metavar="C",
-                   help=f"largest cut-off tried (default {MAX_CUTOFF})")
-    p.add_argument("--json", action="store_true", help="print a JSON summary as the last line")
-    return {"modes": cmd_modes}

@@ -6,8 +6,8 @@ difference to the reference is the coupling error alone.
 """
 import numpy as np
 
-from .cosim import run_cosim
-from .reference import run_reference
+from .run import run_cosim
+from ..reference import run_reference
 
 #: (algorithm, extrapolation order) pairs verified by default
 SCHEMES = (("jacobi", 0), ("jacobi", 1), ("jacobi", 2), ("gauss-seidel", 0),

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from vrcommon.errors import ParameterError
-from .config import SECTION_OF, load_config
+from ..config import SECTION_OF, load_config
 from .sweep import failed, plot_sweep, sweep
 
 #: the paper's baseline responses, MA1 (m/s^2) and MZr (mm)

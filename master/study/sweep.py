@@ -25,11 +25,11 @@ import numpy as np
 
 from vrcommon.errors import ParameterError, VrcosimError
 from vrcommon.params import field_specs
-from . import interrupts
-from .config import SECTION_OF, SECTIONS, load_config, parse_overrides
+from .. import interrupts
+from ..config import SECTION_OF, SECTIONS, load_config, parse_overrides
+from ..cosim.algorithms import ALGORITHMS
 
 SOLVERS = ("reference", "cosim")
-ALGORITHMS = ("jacobi", "gauss-seidel", "iterative")
 #: CSV columns after the parameter's own column; MA1 in m/s^2, MZr in mm, wall_s in s
 CSV_COLUMNS = ("MA1", "MZr", "wall_s", "status", "error")
 #: smallest y span of a plot panel, relative to the mean response
@@ -119,10 +119,10 @@ def run_point(config, param, value, solver="reference", algorithm="jacobi"):
             # Imported here: a worker loads only the solver it runs, and a
             # broken co-simulation module cannot break reference sweeps.
             if solver == "cosim":
-                from .cosim import run_cosim
+                from ..cosim.run import run_cosim
                 _, summary = run_cosim(cfg, algorithm=algorithm)
             else:
-                from .reference import run_reference
+                from ..reference import run_reference
                 _, summary = run_reference(cfg)
         row.update(MA1=float(summary["MA1"]), MZr=float(summary["MZr"]))
     except Exception as exc:
@@ -484,7 +484,7 @@ def sweep(param, values, solver="reference", algorithm="jacobi", overrides=None,
     csv_path = out / "sweep.csv"
     if solver == "cosim":
         # build the FMUs once here: workers building them at once would collide
-        from .build import ensure_fmus
+        from ..export.build import ensure_fmus
         ensure_fmus()
     tasks = [(config, param, value, solver, algorithm) for value in values]
     rows = [None] * len(values)
@@ -524,75 +524,12 @@ def sweep(param, values, solver="reference", algorithm="jacobi", overrides=None,
     return finished
 
 
-# -- command line ---------------------------------------------------------------
-def _print_rows(param, rows):
-    print(f"{param:>14s} {'MA1 (m/s^2)':>12s} {'MZr (mm)':>12s} {'wall (s)':>9s}  status")
+def format_rows(param, rows):
+    """The rows of a sweep as a plain-text table, one line per value."""
+    lines = [f"{param:>14s} {'MA1 (m/s^2)':>12s} {'MZr (mm)':>12s} {'wall (s)':>9s}  status"]
     for row in rows:
         ok = row["status"] == "ok"
         ma1, mzr = (f"{row['MA1']:12.6g}", f"{row['MZr']:12.6g}") if ok else (f"{'-':>12s}",) * 2
-        print(f"{_text(row['value']):>14s} {ma1} {mzr} {row['wall_s']:9.2f}  "
-              f"{row['status']}{'' if ok else ': ' + row['error']}")
-
-
-def cmd_sweep(args):
-    """``vrcosim sweep``: exit 0 when every run succeeded, 1 otherwise."""
-    rows = sweep(args.param, args.values, solver=args.solver, algorithm=args.algorithm,
-                 overrides=args.overrides, config_path=args.config, duration=args.duration,
-                 jobs=args.jobs, out_dir=args.out, scheduler=args.scheduler)
-    _print_rows(args.param, rows)
-    out = Path(args.out)
-    print(f"wrote {out / 'sweep.csv'} and {out / 'sweep.png'}")
-    bad = failed(rows)
-    if bad:
-        print(f"vrcosim: error: {len(bad)} of {len(rows)} runs failed (see {out / 'sweep.csv'})",
-              file=sys.stderr)
-        return 1
-    return 0
-
-
-def cmd_paper(args):
-    """``vrcosim paper``: exit 0 when every run succeeded, 1 otherwise."""
-    from .report import paper
-    summary = paper(out_dir=args.out, quick=args.quick, jobs=args.jobs, scheduler=args.scheduler)
-    for item in summary["conclusions"]:
-        print(f"{item['verdict']:>14s}  {item['conclusion']}")
-    print(f"wrote {summary['html']} and {summary['markdown']} "
-          f"({summary['runs']} runs, wall {summary['wall_s']:.0f} s)")
-    if summary["failed"]:
-        print(f"vrcosim: error: {summary['failed']} of {summary['runs']} runs failed "
-              f"(see the report)", file=sys.stderr)
-        return 1
-    return 0
-
-
-def register_commands(subparsers):
-    """Add the ``sweep`` and ``paper`` subcommands to an argparse subparsers object.
-
-    Returns {"sweep": handler, "paper": handler}; each handler(args) returns
-    the exit code.
-    """
-    p = subparsers.add_parser("sweep", help="one run per value of one parameter, in parallel")
-    p.add_argument("--param", required=True, metavar="NAME", help="parameter to sweep, e.g. beta4")
-    p.add_argument("--values", required=True, metavar="SPEC",
-                   help="'0,0.5,1' or 'START:STOP:COUNT', SI units (write --values=-1:1:3 "
-                        "for a spec starting with a minus sign)")
-    p.add_argument("--solver", choices=SOLVERS, default="reference")
-    p.add_argument("--algorithm", choices=ALGORITHMS, default="jacobi",
-                   help="co-simulation algorithm (--solver cosim)")
-    p.add_argument("--set", dest="overrides", metavar="NAME=VALUE", action="append", default=[],
-                   help="override one parameter of the base configuration (repeatable)")
-    p.add_argument("--config", metavar="FILE.toml", help="TOML overriding the paper's parameters")
-    p.add_argument("--duration", type=float, metavar="S", help="simulated time (s)")
-    p.add_argument("--jobs", type=int, metavar="N", help="worker processes (default: all cores)")
-    p.add_argument("--scheduler", metavar="ADDRESS",
-                   help="run on this Dask distributed scheduler, e.g. tcp://host:8786")
-    p.add_argument("--out", default="sweep", metavar="DIR", help="output directory (sweep)")
-
-    p = subparsers.add_parser("paper", help="reproduce the paper's parameter study (figs. 2-11) "
-                                            "as an HTML and Markdown report")
-    p.add_argument("--out", default="report", metavar="DIR", help="output directory (report)")
-    p.add_argument("--quick", action="store_true",
-                   help="fewer points and fewer modes: minutes instead of about an hour")
-    p.add_argument("--jobs", type=int, metavar="N", help="worker processes (default: all cores)")
-    p.add_argument("--scheduler", metavar="ADDRESS", help="run on this Dask distributed scheduler")
-    return {"sweep": cmd_sweep, "paper": cmd_paper}
+        lines.append(f"{_text(row['value']):>14s} {ma1} {mzr} {row['wall_s']:9.2f}  "
+                     f"{row['status']}{'' if ok else ': ' + row['error']}")
+    return "\n".join(lines)
