@@ -65,7 +65,7 @@ BASE_UNITS = {
     "1": {}, "s": dict(s=1), "m": dict(m=1), "rad": dict(rad=1), "kg": dict(kg=1),
     "m/s": dict(m=1, s=-1), "m/s2": dict(m=1, s=-2), "rad/s": dict(rad=1, s=-1),
     "kg.m2": dict(kg=1, m=2), "kg/m3": dict(kg=1, m=-3), "1/m": dict(m=-1),
-    "1/m2": dict(m=-2), "N": dict(kg=1, m=1, s=-2), "N/m": dict(kg=1, s=-2),
+    "1/m2": dict(m=-2), "m3": dict(m=3), "N": dict(kg=1, m=1, s=-2), "N/m": dict(kg=1, s=-2),
     "N.s/m": dict(kg=1, s=-1), "N/m3": dict(kg=1, m=-2, s=-2),
     "N.s/m3": dict(kg=1, m=-2, s=-1), "Pa": dict(kg=1, m=-1, s=-2),
     "Pa.s": dict(kg=1, m=-1, s=-1), "N.(s/m)^p": None,

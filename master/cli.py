@@ -302,6 +302,24 @@ def cmd_plot(args):
     return 0
 
 
+def cmd_road(args):
+    """``vrcosim road``: the profile a run would use, as CSV (and a PNG)."""
+    import numpy as np
+    from pavement_fmu.road import road_table
+    from .results import CsvStream
+    config = _config(args)
+    x, left, right = road_table(config.pavement)
+    stream = CsvStream(args.out, ("x", "r_track1", "r_track2"))
+    stream.write(np.column_stack([x, left, right]))
+    if stream.close() is None:
+        raise ConfigError(f"the profile was not written: {stream.describe_error()}")
+    print(args.out)
+    if args.plot:
+        from .plot import plot_road
+        print(plot_road(config.pavement, x, (left, right), args.plot))
+    return 0
+
+
 def cmd_sweep(args):
     """``vrcosim sweep``: exit 0 when every run succeeded, 1 otherwise."""
     from pathlib import Path
@@ -358,6 +376,7 @@ def cmd_export_container(args):
 #: subcommand -> handler(args) -> exit status
 COMMANDS = {"reference": cmd_reference, "run": cmd_run, "compare": cmd_compare,
             "verify": cmd_verify, "build": cmd_build, "modes": cmd_modes, "plot": cmd_plot,
+            "road": cmd_road,
             "sweep": cmd_sweep, "paper": cmd_paper, "export-ssp": cmd_export_ssp,
             "export-container": cmd_export_container}
 
@@ -415,6 +434,14 @@ def build_parser():
     p.add_argument("results", nargs="+", metavar="RESULT.csv",
                    help="CSV written by reference, run or compare --out")
     p.add_argument("--out", metavar="FILE.png", help="default: the first CSV's name with .png")
+
+    p = sub.add_parser("road", help="write the road profile a run would use (x, one elevation "
+                                    "column per wheel track, m) and draw its PSD")
+    _add_config_args(p)
+    p.add_argument("--out", required=True, metavar="FILE.csv",
+                   help="the profile along the plate, every 0.05 m")
+    p.add_argument("--plot", metavar="FILE.png",
+                   help="the profile and its PSD against the ISO 8608 class band")
 
     p = sub.add_parser("sweep", help="one run per value of one parameter, in parallel")
     p.add_argument("--param", required=True, metavar="NAME", help="parameter to sweep, e.g. beta4")

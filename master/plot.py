@@ -81,6 +81,42 @@ def plot_histories(paths, out):
         ax.legend(fontsize="small", ncol=len(histories), loc="upper right")
     axes[-1].set_xlabel("time (s)")
     fig.suptitle(" vs ".join(path.name for path, _ in histories))
+    return _save(fig, out)
+
+
+def plot_road(params, x, tracks, out):
+    """The profile along the plate and its PSD (Welch, per track) against
+    the ISO 8608 band of the configured level (Gd0 / 2 .. 2 Gd0, for an ISO
+    road) into ``out`` (PNG). Returns the path."""
+    from matplotlib.figure import Figure
+    from scipy.signal import welch
+    from pavement_fmu.road import ISO8608, iso_level, iso_psd
+    fig = Figure(figsize=(10, 7), layout="constrained")
+    top, bottom = fig.subplots(2, 1)
+    step = x[1] - x[0]
+    for k, r in enumerate(tracks):
+        top.plot(x, r * 1e3, lw=0.7, label=f"track {k + 1}")
+        f, P = welch(r, fs=1.0 / step, nperseg=min(len(r), 4096))
+        bottom.loglog(f[1:], P[1:], lw=0.8, label=f"track {k + 1} (Welch)")
+    if params.road == ISO8608:
+        n = np.geomspace(params.road_n_min, params.road_n_max, 50)
+        level = iso_level(params)
+        for factor, style in ((1.0, "k-"), (0.5, "k:"), (2.0, "k:")):
+            bottom.loglog(n, factor * iso_psd(n, level, params.road_waviness), style, lw=1.0,
+                          label="Gd(n) and its class band" if factor == 1.0 else None)
+    top.set_xlabel("x (m)")
+    top.set_ylabel("elevation r (mm)")
+    bottom.set_xlabel("spatial frequency n (cycles/m)")
+    bottom.set_ylabel("displacement PSD (m$^3$)")
+    for ax in (top, bottom):
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize="small")
+    return _save(fig, out)
+
+
+def _save(fig, out):
+    """Write ``fig`` to ``out`` (PNG); a path that cannot be written is a
+    ConfigError naming it."""
     out = Path(out)
     if not out.parent.is_dir():
         raise ConfigError(f"--out {out}: the folder {out.parent} does not exist")

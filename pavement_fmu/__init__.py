@@ -8,6 +8,7 @@ equations of motion, the road roughness and the state.
 from .params import PavementParams
 from .plate import PlateSection, burgers_relaxation, plate_section
 from .model import Pavement
-from .road import RoadProfile
+from .road import IsoRoad, RoadProfile, make_road
 
-__all__ = ["PavementParams", "PlateSection", "burgers_relaxation", "plate_section", "Pavement", "RoadProfile"]
+__all__ = ["PavementParams", "PlateSection", "burgers_relaxation", "plate_section", "Pavement",
+           "IsoRoad", "RoadProfile", "make_road"]

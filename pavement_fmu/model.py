@@ -29,7 +29,7 @@ from vrcommon.integrators import (ExponentialState, ZhaiState, relaxation_coeffi
                                   rk4_affine_coefficients, zhai_stability_limit)
 from .params import EXPONENTIAL, PavementParams
 from .plate import burgers_relaxation, plate_section
-from .road import RoadProfile
+from .road import make_road
 
 # -- per-mode force laws (eq. 14, 15), shared with pavement_fmu.kernels -----------------------
 # Each is self-contained arithmetic (no calls), so numba compiles it unchanged.
@@ -128,7 +128,7 @@ class Pavement:
 
     def __init__(self, params=None):
         self.params = p = params if params is not None else PavementParams()
-        self.road = RoadProfile.from_params(p)
+        self.road = make_road(p)
         self.section = s = plate_section(p.h1, p.h2, p.E1, p.E2, p.nu1, p.nu2, p.rho1, p.rho2)
         m = np.arange(1, p.NM + 1)
         n = np.arange(1, p.NN + 1)

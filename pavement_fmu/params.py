@@ -6,6 +6,7 @@ A_r, NM and NN are not given by the paper: see docs/MODEL.md.
 from dataclasses import dataclass
 
 from vrcommon.params import spec, validate
+from .road import SINE, check_road
 
 POS = dict(low=0.0, low_open=True)
 NONNEG = dict(low=0.0)
@@ -40,6 +41,28 @@ class PavementParams:
     beta7: float = spec(0.01, "1/m2", "foundation cubic coefficient, eq. (6)", **NONNEG)
     A_r: float = spec(3.4e-3, "m", "road roughness amplitude (not in the paper)", **NONNEG)
     L0: float = spec(2.3, "m", "road roughness wavelength", **POS)
+    road: int = spec(SINE, "", "road profile: 0 the paper's sinusoid A_r sin(2 pi x / L0), "
+                     "1 an ISO 8608 random profile (road_class or road_Gd0, road_waviness, "
+                     "road_n_min..road_n_max, road_seed)", low=0, high=1, kind=int)
+    road_class: int = spec(3, "", "ISO 8608 class 1..8 for A..H (Gd(n0) the class's geometric "
+                           "mean: 16e-6 m3 for A, times 4 a class); road = 1",
+                           low=1, high=8, kind=int)
+    road_Gd0: float = spec(0.0, "m3", "ISO 8608 level Gd(n0) at n0 = 0.1 cycles/m (0: that of "
+                           "road_class); road = 1", **NONNEG)
+    road_waviness: float = spec(2.0, "1", "ISO 8608 waviness w of Gd(n) = Gd(n0) (n/n0)^-w; "
+                                "road = 1", **POS)
+    road_n_min: float = spec(0.01, "1/m", "lowest spatial frequency of the ISO profile "
+                             "(cycles/m, wavelength 100 m); road = 1", **POS)
+    road_n_max: float = spec(3.0, "1/m", "highest spatial frequency of the ISO profile "
+                             "(cycles/m, wavelength 0.33 m, about a tire's contact length); "
+                             "road = 1", **POS)
+    road_seed: int = spec(1, "", "seed of the ISO profile's random phases (numpy PCG64); "
+                          "road = 1", low=0, kind=int)
+    road_period: float = spec(1200.0, "m", "length after which the ISO profile repeats "
+                              "(1 / its frequency step; twice the plate); road = 1", **POS)
+    road_independent_tracks: bool = spec(True, "", "the two wheel tracks (tires 1-2, 3-4) "
+                                         "have independent phases (false: the same profile); "
+                                         "road = 1", kind=bool)
     NM: int = spec(1823, "", "number of sine modes along x", low=1, kind=int)
     NN: int = spec(73, "", "number of sine modes along y", low=1, kind=int)
     viscoelastic: bool = spec(True, "", "asphalt is Burgers-viscoelastic (false: elastic "
@@ -64,3 +87,4 @@ class PavementParams:
 
     def __post_init__(self):
         validate(self)
+        check_road(self)

@@ -1,5 +1,25 @@
-"""Road roughness: a property of the road surface, sampled at each tire."""
+"""Road roughness: a property of the road surface, sampled at each tire.
+
+Two kinds (pavement parameter ``road``): the paper's sinusoid
+(:class:`RoadProfile`) and a random profile of ISO 8608's displacement
+spectrum (:class:`IsoRoad`). Both give the elevation r (m, up positive)
+and slope dr/dx at the four tires; the rate a tire sees is the slope times
+its speed. docs/MODEL.md section 2 has the choices.
+"""
 import numpy as np
+
+from vrcommon.errors import ParameterError
+
+#: values of the pavement parameter ``road``
+SINE, ISO8608 = 0, 1
+#: ISO 8608 classes A..H: geometric mean of the displacement PSD Gd(n0) at
+#: n0 = 0.1 cycles/m (m^3); the class band is a factor 2 either side
+ISO_CLASS_GD0 = {k + 1: 16e-6 * 4.0 ** k for k in range(8)}
+ISO_CLASS_NAMES = "ABCDEFGH"
+#: reference spatial frequency of ISO 8608 (cycles/m)
+ISO_N0 = 0.1
+#: wheel track of each tire (1, 2 on one side, 3, 4 on the other)
+TRACK_OF_TIRE = np.array([0, 0, 1, 1])
 
 
 class RoadProfile:
@@ -35,6 +55,10 @@ class RoadProfile:
         """r at the tires (m)."""
         return self.amplitude * np.sin(self.wavenumber * self.sample_positions(x))
 
+    def track_elevation(self, x, track):
+        """r (m) at positions x (m) along a wheel track (the same on both)."""
+        return self.amplitude * np.sin(self.wavenumber * np.atleast_1d(np.asarray(x, float)))
+
     def slope(self, x):
         """dr/dx at the tires (1)."""
         return self.amplitude * self.wavenumber * np.cos(self.wavenumber * self.sample_positions(x))
@@ -43,3 +67,165 @@ class RoadProfile:
         """Surface of the undeformed road at the tires: r (m) and dr/dt (m/s)
         for tires moving at vx (m/s)."""
         return self.elevation(x), self.slope(x) * np.asarray(vx, dtype=float)
+
+
+def iso_level(params):
+    """Gd(n0) (m^3) of the configured ISO road: ``road_Gd0`` when set (> 0),
+    else the geometric mean of class ``road_class``."""
+    return params.road_Gd0 if params.road_Gd0 > 0 else ISO_CLASS_GD0[params.road_class]
+
+
+def iso_psd(n, level, waviness):
+    """ISO 8608 displacement PSD Gd(n) = Gd(n0) (n / n0)^-w (m^3), n in cycles/m."""
+    return level * (np.asarray(n, dtype=float) / ISO_N0) ** (-waviness)
+
+
+class IsoRoad:
+    """Random profile of ISO 8608's displacement spectrum by harmonic
+    superposition (docs/MODEL.md section 2):
+
+        r(x) = sum_k A_k cos(2 pi n_k x + phase_k),  A_k = sqrt(2 Gd(n_k) dn),
+
+    at the frequencies n_k = k / period inside [n_min, n_max] (cycles/m),
+    dn = 1 / period, so the profile repeats after ``period`` m; the phases
+    are uniform on [0, 2 pi) from numpy's PCG64 generator seeded with
+    ``seed`` (the same numbers on every platform). Each wheel track has its
+    own phases when ``independent_tracks``, else both are one profile.
+
+    Because the frequencies are multiples of 1 / period, r and dr/dx on a
+    grid of 2^p points over the period are one inverse FFT each; between
+    the grid points (at most GRID_STEP apart) r is the cubic Hermite
+    interpolant of r and dr/dx there, so a step costs the same whatever the
+    number of harmonics. ``exact_elevation`` sums the harmonics directly.
+
+    Parameters
+    ----------
+    level : float
+        Gd(n0) at n0 = 0.1 cycles/m (m^3).
+    waviness : float
+        Exponent w of Gd(n) = Gd(n0) (n / n0)^-w.
+    n_min, n_max : float
+        Band of spatial frequencies (cycles/m).
+    seed : int
+    period : float
+        Length after which the profile repeats (m).
+    independent_tracks : bool
+    """
+
+    #: largest spacing of the interpolation grid (m): the shortest wave of
+    #: the default band (0.33 m) then has 16 points, and the interpolant is
+    #: within about 1e-4 of that wave's amplitude (2e-6 of the profile's rms)
+    GRID_STEP = 0.02
+
+    def __init__(self, level, waviness, n_min, n_max, seed, period, independent_tracks=True):
+        first, last = max(1, int(np.ceil(n_min * period))), int(np.floor(n_max * period))
+        if last < first:
+            raise ParameterError(f"the ISO band {n_min}..{n_max} cycles/m holds no multiple "
+                                 f"of 1 / road_period = {1 / period:.3g} cycles/m")
+        self.period = float(period)
+        self.harmonics = np.arange(first, last + 1)
+        self.frequencies = self.harmonics / self.period                    # cycles/m
+        self.amplitudes = np.sqrt(2.0 * iso_psd(self.frequencies, level, waviness) / period)
+        rng = np.random.Generator(np.random.PCG64(seed))
+        phases = rng.uniform(0.0, 2.0 * np.pi, size=(2, self.harmonics.size))
+        #: phases per track (2, K); identical tracks share the first row
+        self.phases = phases if independent_tracks else phases[[0, 0]]
+        self._omega = 2.0 * np.pi * self.frequencies                        # rad/m
+        points = 1 << int(np.ceil(np.log2(max(self.period / self.GRID_STEP, 2 * last + 2))))
+        self.grid_step = self.period / points
+        spectrum = np.zeros((2, points), dtype=complex)
+        spectrum[:, self.harmonics] = self.amplitudes * np.exp(1j * self.phases)
+        # r_j = Re sum_k A_k exp(i (2 pi k j / N + phase_k)) = Re(N ifft(c))_j
+        self._r = (np.fft.ifft(spectrum, axis=1) * points).real                # (2, N) m
+        self._slope = (np.fft.ifft(spectrum * (1j * 2.0 * np.pi / self.period)
+                                   * np.arange(points), axis=1) * points).real  # (2, N)
+
+    @classmethod
+    def from_params(cls, params):
+        return cls(iso_level(params), params.road_waviness, params.road_n_min,
+                   params.road_n_max, params.road_seed, params.road_period,
+                   params.road_independent_tracks)
+
+    def _interpolate(self, x, tracks):
+        """(r, dr/dx) at positions x (m) on the given tracks, cubic Hermite."""
+        u = np.asarray(x, dtype=float) / self.grid_step
+        cell = np.floor(u)
+        t = u - cell
+        i = cell.astype(np.int64) % self._r.shape[1]
+        j = (i + 1) % self._r.shape[1]
+        h = self.grid_step
+        r0, r1 = self._r[tracks, i], self._r[tracks, j]
+        d0, d1 = self._slope[tracks, i] * h, self._slope[tracks, j] * h
+        t2, t3 = t * t, t * t * t
+        r = ((2 * t3 - 3 * t2 + 1) * r0 + (t3 - 2 * t2 + t) * d0 + (-2 * t3 + 3 * t2) * r1
+             + (t3 - t2) * d1)
+        slope = ((6 * t2 - 6 * t) * (r0 - r1) + (3 * t2 - 4 * t + 1) * d0
+                 + (3 * t2 - 2 * t) * d1) / h
+        return r, slope
+
+    def track_elevation(self, x, track):
+        """r (m) along one wheel track (0 or 1) at the positions x (m)."""
+        x = np.atleast_1d(np.asarray(x, dtype=float))
+        return self._interpolate(x, np.full(x.size, track))[0]
+
+    def exact_elevation(self, x, track):
+        """r (m) along one track by the direct sum of the harmonics."""
+        x = np.atleast_1d(np.asarray(x, dtype=float))
+        return np.cos(np.outer(x, self._omega) + self.phases[track]) @ self.amplitudes
+
+    def elevation(self, x):
+        """r at the four tires (m)."""
+        return self._interpolate(x, TRACK_OF_TIRE)[0]
+
+    def slope(self, x):
+        """dr/dx at the four tires (1)."""
+        return self._interpolate(x, TRACK_OF_TIRE)[1]
+
+    def rigid_surface(self, x, vx):
+        """r (m) and dr/dt (m/s) at the tires moving at vx (m/s)."""
+        r, slope = self._interpolate(x, TRACK_OF_TIRE)
+        return r, slope * np.asarray(vx, dtype=float)
+
+    def variance(self):
+        """sum A_k^2 / 2 (m^2): the profile's mean square over a period."""
+        return 0.5 * float(np.sum(self.amplitudes ** 2))
+
+
+#: spacing of the table ``road_table`` writes (m)
+TABLE_STEP = 0.05
+
+
+def road_table(params, step=TABLE_STEP):
+    """The profile a run would use, along the plate: (x, r_track1, r_track2)
+    in m, x from 0 to L every ``step`` m; track 1 carries tires 1-2, track 2
+    tires 3-4."""
+    road = make_road(params)
+    x = np.arange(0.0, params.L + 0.5 * step, step)
+    return x, road.track_elevation(x, 0), road.track_elevation(x, 1)
+
+
+def make_road(params):
+    """The road of a PavementParams (its ``road`` kind)."""
+    if params.road == ISO8608:
+        return IsoRoad.from_params(params)
+    return RoadProfile.from_params(params)
+
+
+#: most harmonics an ISO profile may have (each costs two sines a tire a step)
+MAX_HARMONICS = 100_000
+
+
+def check_road(params):
+    """Raise ParameterError for road settings that do not fit together."""
+    if params.road != ISO8608:
+        return
+    if not params.road_n_min < params.road_n_max:
+        raise ParameterError(f"parameters road_n_min={params.road_n_min!r} and road_n_max="
+                             f"{params.road_n_max!r}: the band needs road_n_min < road_n_max "
+                             f"(cycles/m)")
+    count = (params.road_n_max - params.road_n_min) * params.road_period
+    if count > MAX_HARMONICS:
+        raise ParameterError(f"parameters road_period={params.road_period!r} m over the band "
+                             f"{params.road_n_min!r}..{params.road_n_max!r} cycles/m give "
+                             f"{count:.0f} harmonics, more than {MAX_HARMONICS}: shorten the "
+                             f"period or the band")

@@ -21,7 +21,7 @@ import numpy as np
 
 from vrcommon.errors import ParameterError, SimulationError
 from vehicle_fmu import Vehicle
-from pavement_fmu import Pavement, RoadProfile
+from pavement_fmu import Pavement, make_road
 from .. import interrupts
 from .algorithms import make_algorithm
 from ..config import step_count
@@ -44,7 +44,7 @@ def fmu_parameters(config):
     pavement = dataclasses.asdict(config.pavement)
     vehicle["step"] = pavement["step"] = config.simulation.dt
     if config.simulation.preroll > 0:
-        z, v = preroll_vehicle(Vehicle(config.vehicle), RoadProfile.from_params(config.pavement),
+        z, v = preroll_vehicle(Vehicle(config.vehicle), make_road(config.pavement),
                                config.simulation.preroll, config.simulation.dt)
         vehicle.update(zip(VEHICLE_START, z))
         vehicle.update(zip(VEHICLE_START_RATE, v))
