@@ -132,3 +132,21 @@ def test_road_command_writes_the_profile_a_run_uses(tmp_path):
                           "--out", "bad.csv"], cwd=tmp_path, capture_output=True, text=True)
     assert bad.returncode == 2 and "road_n_min < road_n_max" in bad.stderr
     assert "Traceback" not in bad.stderr and not (tmp_path / "bad.csv").exists()
+
+
+@pytest.mark.fmu
+def test_cosimulation_on_an_iso_road_reproduces_the_reference(fmu_dir):
+    """Pavement.fmu builds the same profile from its parameters: the
+    iterative scheme at H = dt reproduces the reference solver (measured:
+    1e-15 on ab, 2e-14 on w1, of their largest values; the scheme's own
+    tolerance is 1e-10, README "Command line")."""
+    from master.config import load_config
+    from master.cosim import run_cosim
+    from master.reference import run_reference
+    config = load_config(overrides=dict(NM=40, NN=8, duration=0.3, preroll=1.0, run_in=0.0,
+                                        road=1, road_class=3, dt=2.5e-4))
+    reference, _ = run_reference(config)
+    cosim, _ = run_cosim(config, "iterative", fmu_dir=fmu_dir)
+    for column in ("ab", "w1", "Ft3"):
+        scale = np.max(np.abs(reference[column]))
+        assert np.max(np.abs(cosim[column] - reference[column])) < 1e-9 * scale, column
