@@ -19,7 +19,7 @@ from pavement_fmu import Pavement
 from . import interrupts
 from .config import step_count
 from .coupling import consistent_start
-from .results import Recorder, recorded_run, responses
+from .results import Recorder, recorded_run, run_summary
 
 
 def preroll_vehicle(vehicle, road, duration, dt):
@@ -136,6 +136,7 @@ def run_reference(config, recorder=None, sink=None, progress=None):
             solver.record(recorder)
     wall = _time.perf_counter() - wall0
     rows = recorder.rows()
-    summary = dict(responses(rows, sim.run_in), wall_s=wall, steps=steps,
+    summary = dict(run_summary(rows, config, solver.vehicle.static_wheel_load), wall_s=wall,
+                   steps=steps,
                    modes=solver.pavement.mode_count, dt=sim.dt, duration=sim.duration)
     return rows, summary

@@ -88,6 +88,36 @@ def recorded_run(recorder, progress=None):
             recorder.drain()
 
 
+def load_coefficients(result, static_wheel_load, static_loads=False, run_in=0.0):
+    """The tire forces' dynamic load coefficients over the window t >= run_in (s).
+
+    DLC_i = standard deviation of tire i's dynamic force / its static wheel
+    load (Cebon, Handbook of Vehicle-Road Interaction); ``static_wheel_load``
+    (N, shape (4,)) is the vehicle's (vehicle_fmu.Vehicle.static_wheel_load),
+    ``static_loads`` whether the recorded Ft include it. Returns a dict:
+    DLC1..DLC4 (1) and peak_dynamic_load_N, the largest |dynamic force| of
+    any tire (N).
+    """
+    window = result[result["time"] >= run_in - 1e-12]
+    if window.size == 0:
+        raise ValueError("no recorded rows in the measurement window")
+    dynamic = np.column_stack([window[f"Ft{i}"] for i in TIRES])
+    if static_loads:
+        dynamic = dynamic - np.asarray(static_wheel_load, dtype=float)
+    coefficients = dynamic.std(axis=0) / np.asarray(static_wheel_load, dtype=float)
+    return dict(**{f"DLC{i}": float(c) for i, c in zip(TIRES, coefficients)},
+                peak_dynamic_load_N=float(np.max(np.abs(dynamic))))
+
+
+def run_summary(result, config, static_wheel_load):
+    """MA1, MZr (responses) and the load coefficients of a run's rows, over
+    the configured measurement window: the summary both solvers start from."""
+    sim = config.simulation
+    return dict(responses(result, sim.run_in),
+                **load_coefficients(result, static_wheel_load, config.vehicle.static_loads,
+                                    sim.run_in))
+
+
 def responses(result, run_in=0.0):
     """The paper's responses over the window t >= run_in (s).
 

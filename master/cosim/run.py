@@ -28,7 +28,7 @@ from ..config import step_count
 from ..coupling import CONNECTIONS, FORCES, PAVEMENT_TO_VEHICLE, POSITIONS, consistent_start
 from .observers import RecordingObserver
 from ..reference import preroll_vehicle
-from ..results import recorded_run, responses
+from ..results import recorded_run, run_summary
 
 VEHICLE_START = ["start_zb", "start_theta", "start_phi", "start_zt1", "start_zt2", "start_zt3",
                  "start_zt4"]
@@ -203,7 +203,8 @@ def run_cosim(config, algorithm="jacobi", step=None, extrapolation=None, fmu_dir
         finally:
             close_slaves(slaves)
     rows = observer.rows()
-    summary = dict(responses(rows, sim.run_in), wall_s=_time.perf_counter() - wall0,
+    summary = dict(run_summary(rows, config, Vehicle(config.vehicle).static_wheel_load),
+                   wall_s=_time.perf_counter() - wall0,
                    algorithm=algorithm, step=step,
                    extrapolation=alg.extrapolation, steps=steps,
                    modes=config.pavement.NM * config.pavement.NN, max_iterations=max_iterations)
