@@ -54,18 +54,15 @@ def test_dlc_of_the_linear_vehicle_matches_its_frequency_response():
     z0 = (Z * np.exp(1j * omega * 0.0)[:, None]).sum(axis=0).real
     v0 = (Z * (1j * omega)[:, None]).sum(axis=0).real
     x, _, vx = vehicle.contact_positions(0.0)
-    rows = np.zeros(steps, dtype=DTYPE)
-    rows[0]["time"] = 0.0
-    forces = vehicle.start(*road.rigid_surface(x, vx), z0, v0)
-    for name, value in zip(("Ft1", "Ft2", "Ft3", "Ft4"), forces):
-        rows[0][name] = value
+    forces = [vehicle.start(*road.rigid_surface(x, vx), z0, v0)]
     for n in range(1, steps):
         vehicle.predict(DT)
         x, _, vx = vehicle.contact_positions(n * DT)
-        forces = vehicle.accept(*road.rigid_surface(x, vx))
-        rows[n]["time"] = n * DT
-        for name, value in zip(("Ft1", "Ft2", "Ft3", "Ft4"), forces):
-            rows[n][name] = value
+        forces.append(vehicle.accept(*road.rigid_surface(x, vx)))
+    rows = np.zeros(steps, dtype=DTYPE)
+    rows["time"] = DT * np.arange(steps)
+    for i, column in enumerate(np.array(forces).T, start=1):
+        rows[f"Ft{i}"] = column
     result = load_coefficients(rows, vehicle.static_wheel_load)
     simulated = np.array([result[f"DLC{i}"] for i in range(1, 5)])
     np.testing.assert_allclose(simulated, closed, rtol=5e-6)

@@ -732,8 +732,6 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String instance_name, fmi2Type type, fm
     self->instance_name = strdup(instance_name ? instance_name : model_name);
     self->logging_on = logging_on;
     channel->take(NULL, 0);
-    /* pythonfmu logs only with logging on: it always logs here, and the
-     * filter above applies the host's choice */
     /* pythonfmu 0.7.0 holds its PyState in a std::shared_ptr at namespace
      * scope and also resets that pointer from an __attribute__((destructor))
      * function. Its library is never unloaded, so both run at exit(): the
@@ -750,14 +748,17 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String instance_name, fmi2Type type, fm
      * the pointer (joining that finished thread) right after each
      * instantiation, through pythonfmu's own finalizePythonInterpreter(),
      * under the lock so that no other instantiation is in createInstance
-     * meanwhile; at exit there is no control block left to touch. */
+     * meanwhile; at exit there is no control block left to touch. Its
+     * findClass() reference error is mended in the same locked region. */
     pthread_mutex_lock(&start_lock);
+    /* pythonfmu logs only with logging on: it always logs here, and the
+     * filter above applies the host's choice */
     self->inner = slave.fmi2Instantiate(self->instance_name, type, guid, resource_location,
                                         &self->to_loader, visible, 1);
     if (slave.finalizePythonInterpreter)
         slave.finalizePythonInterpreter();
-    pthread_mutex_unlock(&start_lock);
     give_back_module_reference(resources);
+    pthread_mutex_unlock(&start_lock);
     char text[MESSAGE_MAX];
     if (channel->take(text, sizeof text))
         report(&to, fmi2Error, "%s", text);

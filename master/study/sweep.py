@@ -212,6 +212,7 @@ def _run_local(tasks, jobs):
     context = multiprocessing.get_context()
     pending = list(range(len(tasks)))[::-1]
     workers = []
+
     def assign(worker):
         try:
             worker.connection.send(tasks[pending[-1]])
@@ -241,7 +242,7 @@ def _run_local(tasks, jobs):
                 try:
                     row = worker.connection.recv()
                 except (EOFError, OSError):
-                    row = _lost(tasks[index], worker.death())
+                    row = _lost(tasks[index], f"WorkerLost: {worker.death()}")
                     workers.remove(worker)
                     _stop_workers([worker])
                 yield index, row
@@ -249,10 +250,11 @@ def _run_local(tasks, jobs):
         _stop_workers(workers)
 
 
-def _lost(task, why):
-    """The failed row of a run whose worker ended before it answered."""
+def _lost(task, error):
+    """The failed row of a run that never answered (its worker died, or the
+    cluster lost it); ``error`` is the row's one-line error text."""
     return dict(value=task[2], MA1=math.nan, MZr=math.nan, wall_s=math.nan, status="failed",
-                error=f"WorkerLost: {why}")
+                error=error)
 
 
 def _connect(address):
@@ -290,8 +292,7 @@ def _result(future, task):
     try:
         return future.result()
     except Exception as exc:
-        return dict(value=task[2], MA1=math.nan, MZr=math.nan, wall_s=math.nan, status="failed",
-                    error=f"{type(exc).__name__}: {' '.join(str(exc).split())}")
+        return _lost(task, f"{type(exc).__name__}: {' '.join(str(exc).split())}")
 
 
 # -- progress -----------------------------------------------------------------
