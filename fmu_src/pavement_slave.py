@@ -10,10 +10,13 @@ PavementParams field and ``step``.
 Step semantics: an input set before doStep(t, H) is its value at t + H. The
 step is taken in k = ceil(H/step) sub-steps h = H/k, the inputs interpolated
 linearly from their previous communication point value; one sub-step from t_j
-is ``predict(h); zc, vzc, w = contact(x, y, vx); accept(F, x, y)`` with
+is ``predict(h); zc, vzc, w = contact(x, y, vx, F); accept(F, x, y)`` with
 the inputs at t_j + h, as master/reference.py: zc at the end of a step comes
-from the predicted modal state and the positions, not from the force at the
-end. At exitInitializationMode (and when an output is read in initialization
+from the predicted modal state and the positions and, with the static tail
+(``static_tail``, default true), from the forces at the end as well: w
+grows by R F, the truncated modes' flexibility (docs/MODEL.md section 10),
+so zc and w depend directly on Ft1..Ft4 and the master sees an algebraic
+loop with the vehicle (loop gain kt R_ii, about 2e-3). At exitInitializationMode (and when an output is read in initialization
 mode) the plate starts at rest in static equilibrium under the input forces;
 the outputs at the start time are set.
 """
@@ -33,13 +36,20 @@ PHASE_TIRE = (1, 1, 3, 3)
 
 
 def _feedthrough():
-    xt, yt, vxt = (tire_names(n) for n in ("xt", "yt", "vxt"))
+    """Direct dependencies of the outputs on the inputs. With the static tail
+    (static_tail = true, the default) the deflection under every tire depends
+    on every tire's force and position (R_ij F_j) and on its own speed (the
+    tail's memory); those are declared always, as a structural parameter
+    cannot change the model description."""
+    ft, xt, yt, vxt = (tire_names(n) for n in ("Ft", "xt", "yt", "vxt"))
+    tail = tuple(ft) + tuple(xt) + tuple(yt)
     deps = {}
     for i, phase in enumerate(PHASE_TIRE):
         surface = (xt[i], yt[i]) + ((xt[phase - 1],) if phase != i + 1 else ())
-        deps[f"zc{i + 1}"] = surface
+        deflection = tuple(dict.fromkeys(tail + (vxt[i],)))
+        deps[f"zc{i + 1}"] = tuple(dict.fromkeys(surface + deflection))
         deps[f"vzc{i + 1}"] = surface + (vxt[i],)
-        deps[f"w{i + 1}"] = (xt[i], yt[i])
+        deps[f"w{i + 1}"] = deflection
     return deps
 
 
@@ -78,7 +88,7 @@ class Pavement(Fmi2Slave):
     def start_model(self, u):
         force, x, y, vx = u
         self.model.start(force, x, y)
-        return self.model.contact(x, y, vx)
+        return self.model.contact(x, y, vx, force)
 
     def check_inputs(self, u):
         # the plate is convex: end points on it keep every sub-step on it, and
@@ -88,7 +98,7 @@ class Pavement(Fmi2Slave):
     def substep(self, h, t, u):
         force, x, y, vx = u
         self.model.predict(h)
-        contact = self.model.contact(x, y, vx)
+        contact = self.model.contact(x, y, vx, force)
         self.model.accept(force, x, y)
         return contact
 

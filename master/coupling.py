@@ -60,3 +60,57 @@ def consistent_start(vehicle_forces, pavement_surface):
         zc, vzc = pavement_surface(new)
     raise SimulationError(f"the coupled start did not converge in {INIT_MAX_ITERATIONS} "
                           f"iterations (tire forces {np.asarray(new)} N)", 0.0)
+
+
+#: the tire forces on a yielding surface (the static tail) are solved to this
+#: (relative, N floor), as the start-up loop
+TIRE_SOLVE_MAX_ITERATIONS = 20
+
+
+class YieldingTires:
+    """Tire forces on the pavement (N) when the surface under the tires gives
+    way to them (the static tail): F = vehicle force at the surface zc - R F.
+
+    Newton with the linear tires' Jacobian I + diag(kt) R (the loop gain
+    kt R_ii is about 1e-3). Its inverse is kept while R moves by less than
+    ``JACOBIAN_REUSE`` of its size (R changes only near the plate's edges),
+    which slows the convergence by a factor of that order only; from the last
+    step's forces, two evaluations of the tire law are the rule.
+    """
+
+    #: R may move this much (relative to its largest entry) before the Jacobian is renewed
+    JACOBIAN_REUSE = 1e-3
+
+    def __init__(self, vehicle):
+        self.vehicle = vehicle
+        self._flexibility = None
+        self._inverse = None
+
+    def _inverse_jacobian(self, flexibility):
+        kept = self._flexibility
+        if kept is None or np.abs(flexibility - kept).max() > \
+                self.JACOBIAN_REUSE * np.abs(kept).max():
+            self._flexibility = flexibility.copy()
+            self._inverse = np.linalg.inv(np.eye(len(flexibility))
+                                          + self.vehicle.kt[:, None] * flexibility)
+        return self._inverse
+
+    def solve(self, zc, vzc, flexibility, guess=None, t=0.0):
+        """F (N), shape (4,): zc, vzc the surface (m, up) and its rate (m/s)
+        without the yielding, flexibility R (m/N) shape (4, 4), guess a first
+        estimate of F (default: the forces on the unyielding surface); the
+        vehicle's predicted state is used."""
+        vehicle = self.vehicle
+
+        def forces(surface):
+            return vehicle.output_forces(vehicle.tire_forces(surface, vzc))
+
+        inverse = self._inverse_jacobian(flexibility)
+        force = forces(zc) if guess is None else np.asarray(guess, dtype=float)
+        for _ in range(TIRE_SOLVE_MAX_ITERATIONS):
+            change = inverse @ (forces(zc - flexibility @ force) - force)
+            force = force + change
+            if start_forces_converged(force, force - change):
+                return force
+        raise SimulationError(f"the tire forces on the yielding surface did not converge at "
+                              f"t = {t:.6g} s (last change {np.abs(change).max():.3g} N)", t)

@@ -18,7 +18,7 @@ from vehicle_fmu import Vehicle
 from pavement_fmu import Pavement
 from . import interrupts
 from .config import step_count
-from .coupling import consistent_start
+from .coupling import YieldingTires, consistent_start
 from .results import Recorder, recorded_run, run_summary
 
 
@@ -58,6 +58,8 @@ class ReferenceSolver:
         self.pavement = Pavement(config.pavement)
         check_stable_step(self.pavement, self.dt)
         check_stable_step(self.vehicle, self.dt)
+        #: the tire forces on the surface that yields to them (static tail)
+        self.tires = YieldingTires(self.vehicle)
         self.n = 0
         self._start()
 
@@ -88,7 +90,7 @@ class ReferenceSolver:
                 self.w = np.zeros(4)
                 return pav.road.rigid_surface(x, vx)
             pav.start(force, x, y)
-            zc, vzc, self.w = pav.contact(x, y, vx)
+            zc, vzc, self.w = pav.contact(x, y, vx, force)
             return zc, vzc
 
         consistent_start(vehicle_forces, pavement_surface)
@@ -101,6 +103,12 @@ class ReferenceSolver:
         self.n += 1
         x, y, vx = veh.contact_positions(self.t)
         self.zc, vzc, self.w = pav.contact(x, y, vx)
+        flexibility = pav.contact_flexibility(x, y)
+        if flexibility is not None:
+            # the static tail: the surface yields to the forces of this instant
+            shift = flexibility @ self.tires.solve(self.zc, vzc, flexibility, self.force,
+                                                   self.t)
+            self.zc, self.w = self.zc - shift, self.w + shift
         self.force = veh.output_forces(veh.accept(self.zc, vzc))
         pav.accept(self.force, x, y)
         if not (np.isfinite(self.force).all() and np.isfinite(veh.state.a).all()):

@@ -61,6 +61,22 @@ def _strip_sum(c, y, eta, B):
     return (f(theta1) - f(theta2)) / (2.0 * c)
 
 
+def strip_flexibility(D, K, a, y, eta, B):
+    """S(a) = (2/B) sum_n sin(b_n y) sin(b_n eta) / (D (a^2 + b_n^2)^2 + K), every n,
+    in closed form (m^2/N): the plate's flexibility is
+    sum_m (2/L) sin(a_m x) sin(a_m xi) S(a_m). a (1/m) shape (M,); y, eta (m)."""
+    k2 = np.sqrt(K / D)
+    c = np.sqrt(np.asarray(a, float) ** 2 - 1j * k2)
+    return _strip_sum(c, y, eta, B).imag / (D * k2)
+
+
+def retained_strip_flexibility(D, K, a, NN, y, eta, B):
+    """The part n <= NN of :func:`strip_flexibility`, summed term by term."""
+    b = np.arange(1, NN + 1) * np.pi / B
+    weights = (2.0 / B) * np.sin(b * y) * np.sin(b * eta)
+    return (weights / (D * (np.asarray(a, float)[:, None] ** 2 + b ** 2) ** 2 + K)).sum(axis=1)
+
+
 def static_flexibility(D, K, L, B, x, y, xi=None, eta=None, reach=REACH):
     """Deflection at (x_i, y_i) under a unit load at (xi_j, eta_j), m/N.
 
@@ -94,12 +110,11 @@ def static_flexibility(D, K, L, B, x, y, xi=None, eta=None, reach=REACH):
     for start in range(1, count + 1, BLOCK):
         m = np.arange(start, min(start + BLOCK, count + 1), dtype=float)
         a = m * np.pi / L
-        c = np.sqrt(a * a - 1j * k2)
         sx = np.sin(np.outer(a, x))                       # (M, n)
         sxi = np.sin(np.outer(a, xi))                     # (M, p)
         for i in range(x.size):
             for j in range(xi.size):
-                strip = _strip_sum(c, y[i], eta[j], B).imag / (D * k2)
+                strip = strip_flexibility(D, K, a, y[i], eta[j], B)
                 R[i, j] += (2.0 / L) * np.dot(sx[:, i] * sxi[:, j], strip)
     # the rest of the series where load and point coincide: terms
     # (2/L) sin^2(a x) / (4 D a^3), sin^2 by its mean 1/2

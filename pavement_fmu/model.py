@@ -30,6 +30,7 @@ from vrcommon.integrators import (ExponentialState, ZhaiState, relaxation_coeffi
 from .params import EXPONENTIAL, PavementParams
 from .plate import burgers_relaxation, plate_section
 from .road import make_road
+from .tail import StaticTail
 
 # -- per-mode force laws (eq. 14, 15), shared with pavement_fmu.kernels -----------------------
 # Each is self-contained arithmetic (no calls), so numba compiles it unchanged.
@@ -174,6 +175,8 @@ class Pavement:
         self._rk4_cache = (None, None, None)
         self._relax_cache = (None, None, None, None)
         self._shape_cache = ((None, None), (None, None))
+        #: the truncated modes' quasi-static share of w (pavement_fmu.tail), or None
+        self.tail = StaticTail(self) if p.static_tail else None
         #: the fused kernel (pavement_fmu.kernels.FusedModes) or None: the numpy path
         self.fast = None
         if p.fast_kernel:
@@ -267,19 +270,33 @@ class Pavement:
         sx, sy = self.mode_shapes(x, y)
         return ((sx @ U) * sy).sum(axis=1), ((sx @ V) * sy).sum(axis=1)
 
-    def contact(self, x, y, vx):
+    def contact(self, x, y, vx, force=None):
         """Road surface under the tires: elevation zc (m, up), its rate vzc (m/s)
         and the deflection w (m, down).
 
         zc = r(x) - w; vzc = r'(x) vx - dw/dt, with the partial dw/dt of the
         paper (the convective term w_x vx is left out, see docs/MODEL.md).
+        With the static tail, w adds the truncated modes' share: their memory,
+        and ``contact_flexibility(x, y) @ force`` when ``force`` (N, the tire
+        forces at the same instant) is given; the reference solver leaves
+        force out and adds that term as it solves for the forces. The tail's
+        rate is not in vzc (docs/MODEL.md section 10).
         """
         if self.fast is not None:
             w, w_rate = self.fast.contact(x, y)
         else:
             w, w_rate = self.deflection(x, y)
+        if self.tail is not None:
+            w = w + self.tail.memory(x, y, vx)
+            if force is not None:
+                w = w + self.tail.flexibility(x, y) @ np.asarray(force, dtype=float)
         r, r_rate = self.road.rigid_surface(x, vx)
         return r - w, r_rate - w_rate, w
+
+    def contact_flexibility(self, x, y):
+        """The static tail's flexibility at the tires (m/N), shape (4, 4): w_i
+        grows by R_ij F_j; None without the tail."""
+        return None if self.tail is None else self.tail.flexibility(x, y)
 
     # -- modal dynamics --------------------------------------------------------
     def hereditary_strain(self, U):
@@ -359,6 +376,8 @@ class Pavement:
                  else self.acceleration(U, V, internal, load))
         self._internal = internal
         self._state = self._new_state(U, V, third)
+        if self.tail is not None:
+            self.tail.start(force, y)
         if self.fast is not None:
             self.fast.reset()
 
@@ -366,6 +385,8 @@ class Pavement:
         """Advance X1, X2 by RK4 with U held at U_n, then U, U' by Zhai (s);
         exponential integrator: U, U' exactly, then X1, X2 exactly with the
         strain linear over the step."""
+        if self.tail is not None:
+            self.tail.predict(dt)
         if self.fast is not None:
             self.fast.predict(dt)
             return
@@ -389,6 +410,8 @@ class Pavement:
 
     def accept(self, force, x, y):
         """Finish a step with the tire forces (N) at (x, y) (m) at its end."""
+        if self.tail is not None:
+            self.tail.accept(force)
         if self.fast is not None:
             self.fast.accept(force, x, y)
             return
@@ -402,11 +425,16 @@ class Pavement:
     def get_state(self):
         state = self.state
         key = "exponential" if self.exponential else "zhai"
-        return {key: state.get_state(), "internal": self.internal.copy()}
+        saved = {key: state.get_state(), "internal": self.internal.copy()}
+        if self.tail is not None:
+            saved["tail"] = self.tail.get_state()
+        return saved
 
     def set_state(self, state):
         key = "exponential" if self.exponential else "zhai"
         self._state.set_state(state[key])
         self._internal = np.array(state["internal"], dtype=float)
+        if self.tail is not None:
+            self.tail.set_state(state["tail"])
         if self.fast is not None:
             self.fast.reset()

@@ -65,6 +65,11 @@ class PavementParams:
                                          "road = 1", kind=bool)
     NM: int = spec(1823, "", "number of sine modes along x", low=1, kind=int)
     NN: int = spec(73, "", "number of sine modes along y", low=1, kind=int)
+    static_tail: bool = spec(True, "", "add the truncated modes' quasi-static response at the "
+                             "tires (the static tail, docs/MODEL.md section 10): the exact static "
+                             "flexibility less the retained modes', with the asphalt's relaxation "
+                             "under the moving load; false: the retained modes alone",
+                             kind=bool)
     viscoelastic: bool = spec(True, "", "asphalt is Burgers-viscoelastic (false: elastic "
                               "with modulus E1)", kind=bool)
     paper_phase: bool = spec(False, "", "rear tires see the roughness l1+l2 ahead of the "

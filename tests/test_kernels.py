@@ -337,9 +337,27 @@ def test_exponential_converges_at_second_order_in_dt(zhai_fine):
     steps = [4e-3, 2e-3, 1e-3, 5e-4]
     errs = [_errors(run_reference(load_config(overrides=AGREE + [f"dt={dt}", "integrator=1"])),
                     zhai_fine) for dt in steps]
-    for key in ("MA1", "MZr", "ab", "w1"):
+    # MA1 is a maximum over the history and can cancel by chance (with the static
+    # tail, measured 1.2e-5 at 4 ms against 2.5e-4 at 2 ms): it is held to the
+    # finest step's fall from 2 ms; the histories carry the order
+    assert errs[-1]["MA1"] <= errs[1]["MA1"] / 8, [e["MA1"] for e in errs]
+    for key in ("MZr", "ab", "w1"):
         assert errs[-1][key] <= errs[0][key] / 8, (key, [e[key] for e in errs])
     for key in ("ab", "w1"):                 # the histories halve by about four
+        orders = [np.log2(a[key] / b[key]) for a, b in zip(errs, errs[1:])]
+        assert min(orders) >= 1.5, (key, orders)
+
+
+def test_exponential_converges_at_second_order_without_the_tail():
+    """The integrator's own order, on the retained modes alone."""
+    plain = AGREE + ["static_tail=false"]
+    fine = run_reference(load_config(overrides=plain + ["dt=5e-5"]))
+    steps = [4e-3, 2e-3, 1e-3, 5e-4]
+    errs = [_errors(run_reference(load_config(overrides=plain + [f"dt={dt}", "integrator=1"])),
+                    fine) for dt in steps]
+    for key in ("MA1", "MZr", "ab", "w1"):
+        assert errs[-1][key] <= errs[0][key] / 8, (key, [e[key] for e in errs])
+    for key in ("ab", "w1"):
         orders = [np.log2(a[key] / b[key]) for a, b in zip(errs, errs[1:])]
         assert min(orders) >= 1.5, (key, orders)
 

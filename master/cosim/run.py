@@ -80,7 +80,7 @@ def start_inputs(config, vehicle_values=None):
         force = np.zeros(4) if force is None else np.asarray(force, dtype=float)
         last["pavement"] = force
         pavement.start(force, x, y)
-        zc, vzc, _ = pavement.contact(x, y, vx)
+        zc, vzc, _ = pavement.contact(x, y, vx, force)
         return zc, vzc
 
     consistent_start(vehicle_forces, pavement_surface)

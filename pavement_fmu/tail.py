@@ -1,0 +1,304 @@
+"""The static tail: what the truncated modes add to the deflection at the tires
+(issue 12, docs/MODEL.md section 10).
+
+The modes above the cut-off vibrate far above anything that drives them, so
+they follow the tire forces quasi-statically; their share of the deflection
+at tire i is
+
+    w_tail_i(t) = sum_j R_ij F_j(t) + w_memory_i(t)
+
+**Instantaneous part.** R is the static flexibility of the plate on its
+foundation at the asphalt's instantaneous modulus E1 (the modulus of K1)
+that the retained modes leave out: Levy's single series (exact over every
+n) minus the retained double series, both as strip sums S(a_m) of
+:mod:`pavement_fmu.flexibility`. With (2/L) sin(a x) sin(a xi) =
+(cos(a (x - xi)) - cos(a (x + xi))) / L,
+
+    R(x, y; xi, eta) = T(x - xi) - T(x + xi),   T(d) = (1/L) sum_m S_tail(a_m) cos(a_m d),
+
+one even, 2L-periodic function of one variable per pair of tracks (y, eta),
+edges included. T is tabulated once by one real FFT (exact at the grid
+points, linear in between, spacing ``2L / N``) and looked up at the tires'
+offsets every step.
+
+**Memory (the asphalt's relaxation).** Each truncated mode is a quasi-static
+Burgers mode: K1 U + X1 + X2 = R with eq. (14), so its compliance is
+
+    U = R / K1 * [1 + sum_k r_k / (s + lambda_k)]
+
+with -lambda_k the roots of P(s) = s^2 + s (alpha + beta - q (A alpha + B
+beta) / E1) + alpha beta (1 - q) and r_k the residues; q = A1 E1 / K1, the
+asphalt's share of that mode's stiffness. The tail takes one q for all its
+modes (the share-weighted mean over the strips n > NN at a -> 0, where the
+memory sits; q varies by 1 / (1 + c^4) across the tail). Under a load that
+moves at speed v, a mode's memory reaches tire i through the kernel along
+the path behind it, R_ii(x_i, x_i - v tau). Its Laplace transform along the
+path, G(sigma) = int e^{-sigma tau} T(v tau) dtau =
+(1/(vL)) sum_m S_tail(a_m) kappa / (kappa^2 + a_m^2), kappa = sigma / v, is
+exact; the tail replaces the kernel, for rate k, by W e^{-mu_k tau} with
+the kernel's value under the tire, W = R_ii, and mu_k from G(lambda_k) =
+W / (lambda_k + mu_k): exact at the first instant and for a steady load
+(v = 0 gives mu = 0 exactly). Then
+
+    w_memory_i = e_i sum_k r_k W_ik Y_ik,   dY_ik/dt = -(lambda_k + mu_ik) Y_ik + F_i,
+
+e_i = R_ii(x) / T(0) the edges' factor. Y is advanced over each step with
+the force at its start held (exact for a held force), like X1, X2 with U_n
+held. Left out, and measured in docs/MODEL.md: the memory between different
+tires, the spread of q, the tail's inertia and damping, its nonlinear terms
+(K2, K3), and its rate in vzc (the tail is quasi-static: its rate would
+enter the tire damper only through dF/dt).
+"""
+import numpy as np
+
+from .flexibility import retained_strip_flexibility, strip_flexibility
+
+#: the m series of T runs until a_m = TAIL_REACH k, k = (K/D)^(1/4); the rest at
+#: a coincident point, about (k / a_M)^2 / pi of the static deflection, is added
+#: from the series' asymptotic term
+TAIL_REACH = 400.0
+#: the strips n > NN that set the tail's asphalt share q: this many terms
+SHARE_TERMS = 200_000
+
+
+def _next_power_of_two(n):
+    return 1 << int(np.ceil(np.log2(max(n, 2))))
+
+
+def burgers_mode_memory(q, E1, A, alpha, B, beta):
+    """Rates lambda_k (1/s) and residues r_k (1/s), shape (2,), of a quasi-static
+    Burgers mode whose stiffness is the share q of the asphalt's: its compliance
+    is (1/K1) [1 + sum_k r_k / (s + lambda_k)]. A, B (Pa), alpha, beta (1/s)
+    from pavement_fmu.plate.burgers_relaxation, E1 = A + B (Pa)."""
+    b = alpha + beta - q * (A * alpha + B * beta) / E1
+    c = alpha * beta * (1.0 - q)
+    root = np.sqrt(b * b - 4.0 * c)
+    poles = np.array([(-b + root) / 2.0, (-b - root) / 2.0])        # roots of P, < 0
+    numerator = (q / E1) * (A * alpha * (poles + beta) + B * beta * (poles + alpha))
+    return -poles, numerator / (2.0 * poles + b)
+
+
+class StaticTail:
+    """The truncated modes' quasi-static share of w at the tires.
+
+    Parameters
+    ----------
+    pavement : pavement_fmu.model.Pavement
+        Its parameters, section, mode counts and Burgers constants.
+
+    The kernel tables are built for the tires' tracks (y) when they are first
+    asked for, and again if the tracks change (about a second on the paper's
+    plate). State: Y (2 rates x 4 tires, N s), the force of the last step and
+    the tracks and speeds of the last contact.
+    """
+
+    def __init__(self, pavement):
+        p = self.params = pavement.params
+        s = pavement.section
+        self.D, self.K = s.bending_stiffness, p.K
+        self.L, self.B, self.NM, self.NN = p.L, p.B, p.NM, p.NN
+        wavenumber = (self.K / self.D) ** 0.25
+        self.count = max(int(np.ceil(TAIL_REACH * wavenumber * p.L / np.pi)), self.NM + 1)
+        self.size = _next_power_of_two(2 * self.count + 2)      # FFT length over 2L
+        self.spacing = 2.0 * p.L / self.size                    # grid of T (m)
+        self.wavenumbers = np.arange(1, self.count + 1) * np.pi / p.L
+        self.viscoelastic = p.viscoelastic
+        if p.viscoelastic:
+            b = pavement.burgers
+            self.share = self._asphalt_share(s.d_asphalt)
+            self.rates, self.residues = burgers_mode_memory(
+                self.share, p.E1, b["A"], b["alpha"], b["B"], b["beta"])
+        self._tracks = None
+        self._track_key = None
+        self._speeds = None
+        self._memory_fit = None
+        #: tracks (y, m) and speeds (m/s) of the last contact
+        self.track = np.zeros(4)
+        self.speed = np.zeros(4)
+        self._step = (None, None)
+        self.start(np.zeros(4), self.track)
+
+    # -- the kernel ---------------------------------------------------------------
+    def _asphalt_share(self, d_asphalt):
+        """q of the strips n > NN at a -> 0, weighted by their flexibility."""
+        b = np.arange(self.NN + 1, self.NN + SHARE_TERMS + 1) * np.pi / self.B
+        bend = self.D * b ** 4
+        weight = 1.0 / (bend + self.K)
+        return float(np.sum(weight * d_asphalt * b ** 4 * weight) / np.sum(weight))
+
+    def _strip_tail(self, a, y, eta):
+        """S_tail(a) (m^2/N) at wavenumbers a (1/m): every n but the retained
+        ones (n <= NN) where a is a retained m's (index below NM)."""
+        S = strip_flexibility(self.D, self.K, a, y, eta, self.B)
+        kept = min(self.NM, len(a))
+        S[:kept] -= retained_strip_flexibility(self.D, self.K, a[:kept], self.NN, y, eta,
+                                               self.B)
+        return S
+
+    def _build(self, y):
+        """T tables for every pair of the tracks y (m), shape (pairs, size/2 + 2)."""
+        tracks = sorted(set(float(v) for v in y))
+        pairs = [(a, b) for i, a in enumerate(tracks) for b in tracks[i:]]
+        self._pair_of = np.array([[pairs.index((min(a, b), max(a, b))) for b in y] for a in y])
+        half = self.size // 2
+        self.tables = np.empty((len(pairs), half + 2))
+        self.strips = {}
+        padded = np.zeros(self.size)
+        # the rest of the series at a coincident point: terms 1/(4 D a^3) (m^2/N)
+        # (sin^2(b y) has mean 1/2 over the strip, the same as in static_flexibility)
+        M = self.count
+        rest = (self.L / np.pi) ** 3 / (4.0 * self.D) * (
+            1.0 / (2.0 * M ** 2) - 1.0 / (2.0 * M ** 3) + 1.0 / (4.0 * M ** 4)) / self.L
+        for k, (a, b) in enumerate(pairs):
+            S = self._strip_tail(self.wavenumbers, a, b)
+            if a == b:
+                self.strips[(a, b)] = (S, float(self._strip_tail(np.zeros(1), a, b)[0]))
+            padded[1:M + 1] = S
+            T = np.fft.rfft(padded).real / self.L
+            if a == b:
+                T[0] += rest
+            self.tables[k, :half + 1] = T
+            self.tables[k, half + 1] = T[half - 1]          # T is even about L
+        self._tracks = tuple(float(v) for v in y)
+        #: R_ii away from the edges (m/N): T(0) less the image's constant
+        self._interior = np.array([self.tables[self._pair_of[i, i], 0]
+                                   + self.strips[(v, v)][1] / (2.0 * self.L)
+                                   for i, v in enumerate(self._tracks)])
+        self._speeds = None
+
+    def _ensure(self, y):
+        key = np.asarray(y, dtype=float).tobytes()
+        if key != self._track_key:
+            self._build(y)
+            self._track_key = key
+            stride = self.tables.shape[1]
+            self._flat = self.tables.ravel()
+            #: flat offset of each tire pair's row in the tables
+            self._row = self._pair_of * stride
+            self._flexibility = (None, None)
+            self._direct = (None, None)
+
+    def kernel(self, pair, d):
+        """T of pair ``pair`` (indices into the tables) at offsets d (m), linear
+        between grid points."""
+        return self._lookup(np.asarray(pair) * self.tables.shape[1], d)
+
+    def _lookup(self, row, d):
+        """T at offsets d (m) in the rows starting at flat offsets ``row``."""
+        u = np.abs(np.asarray(d, float)) % (2.0 * self.L)
+        u = np.minimum(u, 2.0 * self.L - u) * (1.0 / self.spacing)
+        i = u.astype(np.intp)
+        at = row + i
+        low = self._flat[at]
+        return low + (u - i) * (self._flat[at + 1] - low)
+
+    def flexibility(self, x, y):
+        """R (m/N), shape (4, 4): the tail's deflection at tire i under a unit
+        force at tire j, instantaneous modulus: T(x_i - x_j) - T(x_i + x_j)."""
+        self._ensure(y)
+        x = np.asarray(x, float)
+        key = x.tobytes()
+        if key == self._flexibility[0]:
+            return self._flexibility[1]
+        offsets = x[:, None] - x[None, :]
+        # the tires' offsets do not change on a rigid vehicle: T there once
+        okey = offsets.tobytes()
+        if okey != self._direct[0]:
+            self._direct = (okey, self._lookup(self._row, offsets))
+        R = self._direct[1] - self._lookup(self._row, x[:, None] + x[None, :])
+        self._flexibility = (key, R)
+        return R
+
+    # -- memory -----------------------------------------------------------------
+    def _fit(self, speeds):
+        """(nu, weight), shape (2, 4) each: the decay rates lambda_k + mu_ik (1/s)
+        and r_k W_ik (m/(N s)) of the memory at the tires' speeds (m/s)."""
+        nu = np.empty((2, 4))
+        weight = np.empty((2, 4))
+        a2 = self.wavenumbers ** 2
+        for i, v in enumerate(speeds):
+            S, S0 = self.strips[(self._tracks[i], self._tracks[i])]
+            interior = self._interior[i]
+            for k, lam in enumerate(self.rates):
+                if v == 0.0:
+                    G = interior / lam
+                else:
+                    # the image -T(2x - v tau) is the constant S(0) / (2L) away from
+                    # the edges (T's missing m = 0 term): it adds S(0) / (2 L sigma)
+                    kappa = lam / v
+                    G = S0 / (2.0 * self.L * lam) + \
+                        np.sum(S * kappa / (kappa ** 2 + a2)) / (v * self.L)
+                # W e^{-mu tau} with the kernel's own value at tau = 0 and its
+                # transform at lambda: W = R_ii, W / (lambda + mu) = G. G <= W / lambda
+                # holds for a kernel that peaks under the tire; G <= 0 (the sidelobes
+                # of a coarse truncation outweighing the peak) leaves no memory
+                if G > 0.0:
+                    nu[k, i] = max(interior / G, lam)
+                    weight[k, i] = self.residues[k] * interior
+                else:
+                    nu[k, i], weight[k, i] = lam, 0.0
+        return nu, weight
+
+    def _memory_coefficients(self):
+        """(nu, weight) at the speeds and tracks of the last contact."""
+        self._ensure(self.track)
+        speeds = np.abs(self.speed).tobytes()
+        if speeds != self._speeds:
+            self._memory_fit = self._fit(np.abs(self.speed).tolist())
+            self._speeds = speeds
+        return self._memory_fit
+
+    def memory(self, x, y, vx):
+        """w_memory (m), shape (4,): the relaxation of the truncated modes.
+        The tracks y (m) and speeds vx (m/s) given here serve the next step too."""
+        self.track = np.array(y, dtype=float)
+        self.speed = np.array(vx, dtype=float)
+        if not self.viscoelastic:
+            return np.zeros(4)
+        nu, weight = self._memory_coefficients()
+        edge = np.diagonal(self.flexibility(x, y)) / self._interior
+        return edge * (weight * self.Y).sum(axis=0)
+
+    # -- time stepping ------------------------------------------------------------
+    def start(self, force, y):
+        """No history before the start: Y = 0 (as X1 = X2 = 0 for the retained
+        modes); force (N) at the tracks y (m)."""
+        self.Y = np.zeros((2, 4))
+        self.force = np.array(force, dtype=float)
+        self.slope = np.zeros(4)
+        self.track = np.array(y, dtype=float)
+        self._dt = 0.0                      # the step being taken (s)
+
+    def predict(self, dt):
+        """Advance Y over dt (s), exactly for a force that goes on from the last
+        accepted one with the slope of the last step (second order, explicit:
+        the force at the step's end is not known yet), at the tracks and speeds
+        of the last contact."""
+        if not self.viscoelastic:
+            return
+        fit = self._memory_coefficients()
+        if self._step[:2] != (dt, id(fit)):
+            nu = fit[0]
+            decay = np.exp(-nu * dt)
+            held = (1.0 - decay) / nu
+            self._step = (dt, id(fit), decay, held, (dt - held) / nu)
+        decay, held, ramp = self._step[2:]
+        self.Y = decay * self.Y + held * self.force + ramp * self.slope
+        self._dt = dt
+
+    def accept(self, force):
+        force = np.array(force, dtype=float)
+        dt = self._dt
+        self.slope = (force - self.force) / dt if dt > 0.0 else np.zeros(4)
+        self.force = force
+
+    def get_state(self):
+        return {"memory": self.Y.copy(), "force": self.force.copy(), "slope": self.slope.copy(),
+                "track": self.track.copy(), "speed": self.speed.copy()}
+
+    def set_state(self, state):
+        self.Y = np.array(state["memory"], dtype=float).reshape(2, 4)
+        self._dt = 0.0
+        self.force, self.slope, self.track, self.speed = (
+            np.array(state[k], dtype=float).reshape(4)
+            for k in ("force", "slope", "track", "speed"))

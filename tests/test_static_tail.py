@@ -1,0 +1,157 @@
+"""The static tail (pavement_fmu/tail.py, docs/MODEL.md section 10): the
+truncated modes' quasi-static share of the deflection at the tires, against
+independent sums, the converged static deflection, brute force and the
+solver as it was before the tail."""
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from master.config import load_config
+from master.reference import run_reference
+from master.study.modes import modes_for_cutoff, richardson
+from pavement_fmu import Pavement, PavementParams
+from pavement_fmu.flexibility import retained_flexibility, static_flexibility
+from pavement_fmu.tail import burgers_mode_memory
+
+DATA = Path(__file__).resolve().parent / "data"
+
+#: the paper's vehicle at t = 0 on the paper's plate, and near an edge
+X = np.array([283.29, 278.52, 283.29, 278.52])
+Y = np.array([10.1, 10.2, 13.9, 13.8])
+X_EDGE = X - 277.6
+#: Levy's m series to a_M = 200 k, the rest added from its asymptotic term:
+#: measured within 2e-8 of the default reach 2000 at these points
+REACH = 200.0
+
+
+def _pavement(**kw):
+    return Pavement(PavementParams(**{"fast_kernel": False, **kw}))
+
+
+@pytest.mark.parametrize("x", [X, X_EDGE], ids=["mid-plate", "near-edge"])
+def test_tail_flexibility_is_levy_less_navier(x):
+    """Independent method: Levy's single series summed point pair by point
+    pair (static_flexibility) less the retained double series, against the
+    tail's FFT table of T(d) looked up at x_i - x_j and x_i + x_j."""
+    pav = _pavement(NM=365, NN=15)
+    s = pav.section
+    exact = static_flexibility(s.bending_stiffness, pav.params.K, pav.params.L, pav.params.B, x, Y,
+                               reach=REACH)
+    kept = retained_flexibility(s.bending_stiffness, pav.params.K, pav.params.L, pav.params.B,
+                                365, 15, x, Y)
+    tail = pav.tail.flexibility(x, Y)
+    np.testing.assert_allclose(tail, exact - kept, rtol=0, atol=1e-6 * np.abs(exact).max())
+    np.testing.assert_allclose(tail, tail.T, rtol=1e-12)
+    # the tail is what the truncation leaves out: 40 % under the tire at c = 1
+    assert np.all(np.diag(tail) / np.diag(exact) > 0.3)
+
+
+def test_retained_modes_plus_tail_give_the_exact_static_deflection():
+    """A linear elastic plate at rest under constant forces: the retained
+    modes' static deflection plus R F equals the converged static deflection
+    (Levy's series, exact), whatever the truncation; without the tail it
+    falls short by the truncated share."""
+    forces = np.array([31e3, 63e3, 38e3, 51e3])
+    linear = dict(beta5=0.0, beta6=0.0, beta7=0.0, viscoelastic=False)
+    s, p = _pavement(NM=1, NN=1).section, PavementParams()
+    exact = static_flexibility(s.bending_stiffness, p.K, p.L, p.B, X, Y, reach=REACH) @ forces
+    for nm, nn in [(60, 4), (365, 15)]:
+        pav = _pavement(NM=nm, NN=nn, **linear)
+        pav.start(forces, X, Y)
+        w = pav.contact(X, Y, np.zeros(4), forces)[2]
+        np.testing.assert_allclose(w, exact, rtol=1e-6)
+        bare = _pavement(NM=nm, NN=nn, static_tail=False, **linear)
+        bare.start(forces, X, Y)
+        assert np.all(bare.contact(X, Y, np.zeros(4))[2] < 0.9 * exact)
+
+
+def test_burgers_mode_memory_has_the_modes_creep_limits():
+    """Closed form of one quasi-static Burgers mode: the relaxation part of
+    its compliance starts at 0 and ends at q / (1 - q) (the asphalt's share
+    q gone), its rate at the start is q (A alpha + B beta) / E1."""
+    pav = _pavement(NM=10, NN=2)
+    b, E1 = pav.burgers, pav.params.E1
+    for q in (0.1, 0.4, 0.41):
+        rates, residues = burgers_mode_memory(q, E1, b["A"], b["alpha"], b["B"], b["beta"])
+        assert np.all(rates > 0)
+        assert np.sum(residues / rates) == pytest.approx(q / (1 - q), rel=1e-12)
+        assert np.sum(residues) == pytest.approx(q * (b["A"] * b["alpha"] + b["B"] * b["beta"])
+                                                 / E1, rel=1e-12)
+
+
+def test_standing_load_creeps_to_the_relaxed_tail():
+    """At v = 0 under a constant force the tail creeps from R(E1) to the
+    flexibility with the asphalt relaxed (D = D_base, the Burgers asphalt has
+    no long-time modulus): Levy less Navier at D_base, an independent sum.
+    The tail's one asphalt share q stands for the modes' spread of it, which
+    leaves the relaxed value short by 4.8 %, 0.68 % and 0.14 % at c = 1, 2, 3
+    (measured); at c = 2 the check is to 1 %."""
+    pav = _pavement(NM=729, NN=29, beta5=0.0, beta6=0.0, beta7=0.0)
+    tail, s, p = pav.tail, pav.section, pav.params
+    force = np.array([1e4, 0.0, 0.0, 0.0])
+    x = np.array([300.0, 295.0, 300.0, 295.0])
+    tail.start(force, Y)
+    instant = tail.flexibility(x, Y) @ force
+    tail.memory(x, Y, np.zeros(4))
+    for _ in range(400):                         # 40 s, 15 times the slow time 1/lambda1
+        tail.predict(0.1)
+        tail.accept(force)
+    w = instant[0] + tail.memory(x, Y, np.zeros(4))[0]
+    relaxed = (static_flexibility(s.d_base, p.K, p.L, p.B, x[:1], Y[:1], reach=REACH)
+               - retained_flexibility(s.d_base, p.K, p.L, p.B, 729, 29, x[:1], Y[:1]))[0, 0]
+    assert w == pytest.approx(relaxed * force[0], rel=1e-2)
+    assert instant[0] < 0.8 * w                 # the creep is real: the asphalt is 41 % of D
+
+
+#: a 60 m x 8 m plate under the paper's truck, short run: the brute-force
+#: ladder to c = 14 costs 35,000 modes, not a million
+SMALL = ["L=60", "B=8", "x0=30", "y0=4", "duration=1.0", "run_in=0.3", "integrator=1",
+         "dt=1e-3", "preroll=3"]
+
+
+def test_tail_at_c2_is_within_half_a_percent_of_brute_force():
+    """Brute force: the ladder without the tail at c = 8, 10, 12, 14,
+    extrapolated by the ladder's own Richardson fit (master.study.modes);
+    the tail at c = 2 is within 0.5 % of it (without the tail c = 2 is about
+    12 % low)."""
+    base = load_config(overrides=SMALL)
+    ladder = []
+    for c in (8, 10, 12, 14):
+        nm, nn = modes_for_cutoff(base, c)
+        ladder.append(run_reference(base.replace(NM=nm, NN=nn, static_tail=False))[1]["MZr"])
+    converged, _ = richardson([8, 10, 12, 14], ladder)
+    nm, nn = modes_for_cutoff(base, 2)
+    with_tail = run_reference(base.replace(NM=nm, NN=nn))[1]["MZr"]
+    without = run_reference(base.replace(NM=nm, NN=nn, static_tail=False))[1]["MZr"]
+    assert with_tail == pytest.approx(converged, rel=5e-3)
+    assert without < 0.95 * converged
+
+
+@pytest.mark.parametrize("case", ["zhai_fused", "exponential_numpy"])
+def test_without_the_tail_the_solver_is_bit_identical_to_before(case):
+    """tests/data/before_tail.npz: the reference solver's rows at commit
+    db800cc, before the tail existed (tests/data/make_before_tail.py wrote
+    them); static_tail = false reproduces every bit."""
+    overrides = {"zhai_fused": [], "exponential_numpy": ["integrator=1", "dt=1e-3",
+                                                         "fast_kernel=false"]}[case]
+    rows, _ = run_reference(load_config(overrides=["NM=40", "NN=5", "duration=0.12",
+                                                   "preroll=0.5", "run_in=0.05",
+                                                   "static_tail=false"] + overrides))
+    before = np.load(DATA / "before_tail.npz")
+    for column in rows.dtype.names:
+        np.testing.assert_array_equal(rows[column], before[f"{case}/{column}"], err_msg=column)
+
+
+def test_tail_adds_a_loop_gain_of_about_a_thousandth():
+    """docs/MODEL.md section 10: kt R_ii, the gain of the tire <-> surface
+    loop that the tail closes, at the baseline's c = 2 (closed form: the
+    tail's share of P / (8 sqrt(D K)) times kt)."""
+    pav = _pavement(NM=729, NN=29)
+    cfg = load_config()
+    kt = np.array([cfg.vehicle.kt1, cfg.vehicle.kt2, cfg.vehicle.kt3, cfg.vehicle.kt4])
+    gain = kt * np.diag(pav.tail.flexibility(X, Y))
+    s = pav.section
+    point = 1.0 / (8.0 * np.sqrt(s.bending_stiffness * pav.params.K))
+    assert np.all((gain > 0.1 * kt * point) & (gain < 0.2 * kt * point))
+    assert 5e-4 < gain.max() < 5e-3
