@@ -1,10 +1,11 @@
 """The full traverse: the truck crossing the 600 m plate, reference solver and
 co-simulation (master.cosim.run_cosim, Jacobi, H = dt) in one run.
 
-The paper's parameters with the converged mode count (default 1823 x 73,
-c = 5: what ``vrcosim modes --target 0.03`` finds for the baseline, MZr
-within 3 % of the extrapolated converged value; --find-modes runs the helper
-first). The vehicle starts with its rear tires ``margin`` from the near edge
+The paper's parameters at the baseline's mode count (default 729 x 29,
+c = 2, with the static tail: MZr 0.1 % from the converged value;
+--find-modes runs ``vrcosim modes`` first), and the reference once more at
+``--against`` (default 1823 x 73, c = 5, the baseline before the tail)
+without the tail, with the wall-time ratio (issue 12's target: at most 0.2). The vehicle starts with its rear tires ``margin`` from the near edge
 (x0 = margin + l2) and runs until its front tires are ``margin`` from the far
 edge: duration = (L - 2 margin - l1 - l2) / v, after the configured pre-roll
 on the rigid road. Exponential integrator (integrator = 1) at dt = 2 ms by
@@ -30,8 +31,11 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-#: c = 5 on the baseline's cut-off ladder (master.study.modes)
-DEFAULT_MODES = "1823x73"
+#: c = 2 on the baseline's cut-off ladder (master.study.modes), with the
+#: static tail (docs/MODEL.md section 10): MZr 0.1 % from converged
+DEFAULT_MODES = "729x29"
+#: the traverse it is measured against: c = 5 without the tail, 2.2 % low
+AGAINST_MODES = "1823x73"
 
 
 def traverse_overrides(base, margin):
@@ -82,6 +86,9 @@ def main(argv=None):
     ap.add_argument("--margin", type=float, default=1.0)
     ap.add_argument("--set", action="append", default=[])
     ap.add_argument("--skip-cosim", action="store_true")
+    ap.add_argument("--against", default=AGAINST_MODES, metavar="NMxNN",
+                    help="also run the reference at these modes without the static tail "
+                         "and give the wall-time ratio ('' to skip; default %(default)s)")
     ap.add_argument("--repeat", type=int, default=1,
                     help="run the pair this many times, alternating (default 1)")
     ap.add_argument("--extrapolation", type=int, choices=[0, 1, 2],
@@ -133,10 +140,19 @@ def main(argv=None):
     # the two solvers alternate, so that a change of the machine's load
     # falls on both alike; the ratio is taken pair by pair
     results = []
+    against = None
+    if args.against:
+        anm, ann = (int(s) for s in args.against.lower().split("x"))
+        against = overrides + [f"NM={anm}", f"NN={ann}", "static_tail=false"]
+        run_child("reference", [o for o in against if not o.startswith("duration=")]
+                  + ["duration=0.05", "run_in=0"])
+    compared = []
     for _ in range(args.repeat):
         results.append(run_child("reference", overrides))
         if not args.skip_cosim:
             results.append(run_child("cosim", overrides, args.extrapolation))
+        if against is not None:
+            compared.append(run_child("reference", against))
     print("\n| solver | wall (s) | ms/step | peak RSS (MB) | base RSS (MB) | MA1 (m/s^2) "
           "| MZr (mm) |")
     print("|---|---|---|---|---|---|---|")
@@ -154,6 +170,14 @@ def main(argv=None):
               f"{', '.join(f'{x:.2f}' for x in ratios)}; best against best: {best:.2f}; "
               f"relative difference MA1 {abs(cos['MA1'] / ref['MA1'] - 1):.1e}, "
               f"MZr {abs(cos['MZr'] / ref['MZr'] - 1):.1e}")
+    if compared:
+        tail_on = [r for r in results if r["solver"] == "reference"]
+        ratios = [r["wall_s"] / c["wall_s"] for r, c in zip(tail_on, compared)]
+        print(f"\nreference at {args.against} without the static tail: "
+              + "; ".join(f"{c['wall_s']:.1f} s, MA1 {c['MA1']:.6f}, MZr {c['MZr']:.6f}"
+                          for c in compared)
+              + f"\nwall ratio {nm} x {nn} (static_tail = {cfg.pavement.static_tail}) / "
+              f"{args.against} without it, pair by pair: {', '.join(f'{x:.3f}' for x in ratios)}")
     print(f"load average after: {os.getloadavg()[0]:.2f}")
 
 

@@ -87,10 +87,11 @@ class YieldingTires:
         self._inverse = None
 
     def _inverse_jacobian(self, flexibility):
+        diagonal = np.diagonal(flexibility)
         kept = self._flexibility
-        if kept is None or np.abs(flexibility - kept).max() > \
-                self.JACOBIAN_REUSE * np.abs(kept).max():
-            self._flexibility = flexibility.copy()
+        # R changes through its image terms, which move the diagonal first
+        if kept is None or np.abs(diagonal - kept).max() > self.JACOBIAN_REUSE * kept.max():
+            self._flexibility = diagonal.copy()
             self._inverse = np.linalg.inv(np.eye(len(flexibility))
                                           + self.vehicle.kt[:, None] * flexibility)
         return self._inverse
@@ -110,7 +111,8 @@ class YieldingTires:
         for _ in range(TIRE_SOLVE_MAX_ITERATIONS):
             change = inverse @ (forces(zc - flexibility @ force) - force)
             force = force + change
-            if start_forces_converged(force, force - change):
+            # start_forces_converged, inline: this runs twice a step
+            if np.abs(change).max() <= INIT_RTOL * np.abs(force).max() + INIT_ATOL_N:
                 return force
         raise SimulationError(f"the tire forces on the yielding surface did not converge at "
                               f"t = {t:.6g} s (last change {np.abs(change).max():.3g} N)", t)

@@ -110,7 +110,7 @@ class StaticTail:
                 self.share, p.E1, b["A"], b["alpha"], b["B"], b["beta"])
         self._tracks = None
         self._track_key = None
-        self._speeds = None
+        self._fit_key = None
         self._memory_fit = None
         #: tracks (y, m) and speeds (m/s) of the last contact
         self.track = np.zeros(4)
@@ -160,11 +160,11 @@ class StaticTail:
             self.tables[k, :half + 1] = T
             self.tables[k, half + 1] = T[half - 1]          # T is even about L
         self._tracks = tuple(float(v) for v in y)
+        self._fit_key = None
         #: R_ii away from the edges (m/N): T(0) less the image's constant
         self._interior = np.array([self.tables[self._pair_of[i, i], 0]
                                    + self.strips[(v, v)][1] / (2.0 * self.L)
                                    for i, v in enumerate(self._tracks)])
-        self._speeds = None
 
     def _ensure(self, y):
         key = np.asarray(y, dtype=float).tobytes()
@@ -241,18 +241,19 @@ class StaticTail:
 
     def _memory_coefficients(self):
         """(nu, weight) at the speeds and tracks of the last contact."""
-        self._ensure(self.track)
-        speeds = np.abs(self.speed).tobytes()
-        if speeds != self._speeds:
+        key = self.track.tobytes() + self.speed.tobytes()
+        if key != self._fit_key:
+            self._ensure(self.track)
             self._memory_fit = self._fit(np.abs(self.speed).tolist())
-            self._speeds = speeds
+            self._fit_key = key
         return self._memory_fit
 
     def memory(self, x, y, vx):
         """w_memory (m), shape (4,): the relaxation of the truncated modes.
         The tracks y (m) and speeds vx (m/s) given here serve the next step too."""
-        self.track = np.array(y, dtype=float)
-        self.speed = np.array(vx, dtype=float)
+        y, vx = np.asarray(y, dtype=float), np.asarray(vx, dtype=float)
+        if y.tobytes() + vx.tobytes() != self._fit_key:
+            self.track, self.speed = y.copy(), vx.copy()
         if not self.viscoelastic:
             return np.zeros(4)
         nu, weight = self._memory_coefficients()
