@@ -78,8 +78,10 @@ BLOCK_MODES = 4096
 
 #: the Python functions the kernels compile: their code is in the cache key
 LAWS = (_model.cubic_force, _model.restoring_force, _model.nonlinear_force,
-        _model.modal_acceleration, _model.modal_coefficients, integrators.exponential_update,
-        integrators.propagator_velocity_row, integrators.oscillator_acceleration)
+        _model.modal_acceleration, _model.modal_coefficients, integrators.zhai_update,
+        integrators.exponential_update, integrators.propagator_velocity_row,
+        integrators.rk4_affine_update, integrators.relaxation_update,
+        integrators.oscillator_acceleration)
 
 _warned = False
 
@@ -140,7 +142,10 @@ if numba is not None:
     _nonlinear = numba.njit(_model.nonlinear_force)
     _acceleration = numba.njit(_model.modal_acceleration)
     _coefficients = numba.njit(_model.modal_coefficients)
+    _zhai_update = numba.njit(integrators.zhai_update)
     _exponential_update = numba.njit(integrators.exponential_update)
+    _rk4_affine_update = numba.njit(integrators.rk4_affine_update)
+    _relaxation_update = numba.njit(integrators.relaxation_update)
     _velocity_row = numba.njit(integrators.propagator_velocity_row)
     _oscillator_acceleration = numba.njit(integrators.oscillator_acceleration)
 
@@ -251,13 +256,10 @@ def _build_passes(fingerprint, parallel, pending):
                             a = y[2, n]
                         ap = y[3, n]
                         g = _cubic(u, A1, A2, A3)
-                        x1 = x1 * keep1 + gain1 * g
-                        x2 = x2 * keep2 + gain2 * g
-                        y[0, n] = u + ((v * dt + cu * a) - cup * ap)
-                        y[1, n] = v + (cv * a - cvp * ap)
+                        y[0, n], y[1, n] = _zhai_update(u, v, a, ap, dt, cu, cup, cv, cvp)
                         y[3, n] = a
-                        y[4, n] = x1
-                        y[5, n] = x2
+                        y[4, n] = _rk4_affine_update(x1, keep1, gain1, g)
+                        y[5, n] = _rk4_affine_update(x2, keep2, gain2, g)
                 _add_contact(acc, Y, sxc, first, nx, m0, count)
         _reduce(T, syc, tire_x, nx, out)
 
@@ -303,20 +305,17 @@ def _build_passes(fingerprint, parallel, pending):
                             f = _load(f0, f1, f2, f3, sy, n) + _nonlinear(u, x1 + x2, K2, K3)
                         else:
                             f = y[2, n]
-                        df = (f - y[3, n]) * hold
                         g0 = _cubic(u, A1, A2, A3)
                         p0, p1 = p[0, n], p[1, n]
                         p4, p5, p6 = _velocity_row(p0, p1, K1, inverse_mass, damping_rate)
-                        u1, v1 = _exponential_update(u, y[1, n], f, df, p0, p1, p[2, n],
-                                                     p[3, n], p4, p5, p6, p[4, n])
+                        u1, v1 = _exponential_update(u, y[1, n], f, y[3, n], hold, p0, p1,
+                                                     p[2, n], p[3, n], p4, p5, p6, p[4, n])
                         g1 = _cubic(u1, A1, A2, A3)
-                        x1 = x1 * e1 + (w01 * g0 + w11 * g1)
-                        x2 = x2 * e2 + (w02 * g0 + w12 * g1)
                         y[0, n] = u1
                         y[1, n] = v1
                         y[3, n] = f
-                        y[4, n] = x1
-                        y[5, n] = x2
+                        y[4, n] = _relaxation_update(x1, e1, w01, w11, g0, g1)
+                        y[5, n] = _relaxation_update(x2, e2, w02, w12, g0, g1)
                 _add_contact(acc, Y, sxc, first, nx, m0, count)
         _reduce(T, syc, tire_x, nx, out)
 
@@ -551,11 +550,10 @@ class FusedModes:
             keep, gain = (np.ravel(c) for c in pav._rk4_coefficients(dt)) if visco else \
                 (np.ones(2), np.zeros(2))
             k1, k2, g1, g2 = keep[0], keep[1], gain[0], gain[1]
-            # the weights of ZhaiState.predict, the same expressions
-            psi, phi = (0.0, 0.0) if first else (st.psi, st.phi)
-            dt2 = dt * dt
-            step = np.array([pav.modal_damping, scale, dt, (0.5 + psi) * dt2, psi * dt2,
-                             (1.0 + phi) * dt, phi * dt, k1, g1, k2, g2])
+            # the weights of ZhaiState.predict
+            step = np.array([pav.modal_damping, scale, dt,
+                             *integrators.zhai_weights(dt, st.psi, st.phi, first),
+                             k1, g1, k2, g2])
             zhai_pass(*common, fsx, sy, step, *contact, self.rows, self._T, self._out)
         self._load = None
         self._predicted = True

@@ -26,7 +26,8 @@ import numpy as np
 
 from vrcommon.errors import SimulationError
 from vrcommon.integrators import (ExponentialState, ZhaiState, relaxation_coefficients,
-                                  rk4_affine_coefficients, zhai_stability_limit)
+                                  relaxation_update, rk4_affine_coefficients, rk4_affine_update,
+                                  zhai_stability_limit)
 from .params import EXPONENTIAL, PavementParams
 from .plate import burgers_relaxation, plate_section
 from .road import make_road
@@ -375,16 +376,14 @@ class Pavement:
             strain = self.hereditary_strain(self._state.z) if self.params.viscoelastic else None
             self._state.predict(dt)
             if strain is not None:
-                keep, gain0, gain1 = self._relaxation_coefficients(dt)
-                self._internal = self._internal * keep + (
-                    gain0 * strain + gain1 * self.hereditary_strain(self._state.z))
+                self._internal = relaxation_update(self._internal,
+                                                   *self._relaxation_coefficients(dt), strain,
+                                                   self.hereditary_strain(self._state.z))
             return
         if self.params.viscoelastic:
             # RK4 of eq. (14) with U frozen at U_n is affine in X: closed form
-            keep, gain = self._rk4_coefficients(dt)
-            strain = self.hereditary_strain(self._state.z)
-            self._internal *= keep
-            self._internal += gain * strain
+            self._internal = rk4_affine_update(self._internal, *self._rk4_coefficients(dt),
+                                               self.hereditary_strain(self._state.z))
         self._state.predict(dt)
 
     def accept(self, force, x, y):

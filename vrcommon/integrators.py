@@ -2,7 +2,8 @@
 
 * :class:`ZhaiState` -- Zhai's explicit two-step method (W. M. Zhai, "Two simple
   fast integration methods for large-scale dynamic problems in engineering",
-  IJNME 39:4199-4214, 1996), the paper's eq. (19)-(21).
+  IJNME 39:4199-4214, 1996), the paper's eq. (19)-(21); its predictor is
+  :func:`zhai_update` with the weights of :func:`zhai_weights`.
 * :func:`rk4_step` -- the classical fourth-order Runge-Kutta step, eq. (20).
 * :func:`zhai_amplification` / :func:`zhai_stability_limit` -- the linear
   stability analysis of Zhai's method for a damped oscillator.
@@ -12,6 +13,13 @@ The contract of :class:`ZhaiState` is predict-then-accept::
     state.predict(dt)          # z_{n+1}, v_{n+1} from z_n, v_n, a_n, a_{n-1}
     a = acceleration(state.z, state.v)   # the equations of motion at t_{n+1}
     state.accept(a)            # a_{n+1} = a; the history shifts by one
+
+**Each per-mode update is written once**, as a function of plain arithmetic
+(no calls, so numba compiles it unchanged): :func:`zhai_update`,
+:func:`exponential_update`, :func:`rk4_affine_update`,
+:func:`relaxation_update`. :class:`ZhaiState` and :class:`ExponentialState`
+apply them to whole arrays (the vehicle, the pavement's numpy path), the
+fused kernels of ``pavement_fmu.kernels`` to one mode at a time.
 """
 import math
 
@@ -50,10 +58,8 @@ class ZhaiState:
 
     def predict(self, dt):
         """Advance z and v by ``dt`` (s) with eq. (19); a is left for accept()."""
-        psi, phi = (0.0, 0.0) if self.steps == 0 else (self.psi, self.phi)
-        dt2 = dt * dt
-        self.z += self.v * dt + (0.5 + psi) * dt2 * self.a - psi * dt2 * self.a_prev
-        self.v += (1.0 + phi) * dt * self.a - phi * dt * self.a_prev
+        weights = zhai_weights(dt, self.psi, self.phi, first=self.steps == 0)
+        self.z, self.v = zhai_update(self.z, self.v, self.a, self.a_prev, dt, *weights)
 
     def accept(self, a):
         """Store the acceleration at the new time and shift the history."""
@@ -72,6 +78,30 @@ class ZhaiState:
         self.a = np.array(state["a"], dtype=float)
         self.a_prev = np.array(state["a_prev"], dtype=float)
         self.steps = int(state["steps"])
+
+
+def zhai_weights(dt, psi, phi, first=False):
+    """The weights of Zhai's predictor, eq. (19), for a step ``dt`` (s):
+    (cz, cz_prev, cv, cv_prev) = ((1/2 + psi) dt^2, psi dt^2, (1 + phi) dt, phi dt)
+    (s^2, s^2, s, s), with psi = phi = 0 on the ``first`` step (no a_{n-1}
+    yet: a Taylor step)."""
+    if first:
+        psi = phi = 0.0
+    dt2 = dt * dt
+    return (0.5 + psi) * dt2, psi * dt2, (1.0 + phi) * dt, phi * dt
+
+
+def zhai_update(z, v, a, a_prev, dt, cz, cz_prev, cv, cv_prev):
+    """Zhai's predictor, eq. (19): z_{n+1}, v_{n+1} from z_n, v_n, a_n, a_{n-1}::
+
+        z_{n+1} = z_n + v_n dt + (1/2 + psi) a_n dt^2 - psi a_{n-1} dt^2
+        v_{n+1} = v_n + (1 + phi) a_n dt - phi a_{n-1} dt
+
+    with the weights cz, cz_prev, cv, cv_prev of :func:`zhai_weights`
+    (z in m, v in m/s, a in m/s^2, dt in s, or any consistent units). Plain
+    arithmetic on arrays or scalars.
+    """
+    return z + ((v * dt + cz * a) - cz_prev * a_prev), v + (cv * a - cv_prev * a_prev)
 
 
 def rk4_step(f, t, x, dt):
@@ -102,6 +132,13 @@ def rk4_affine_coefficients(rate, dt):
     P = 1.0 - z + z ** 2 / 2.0 - z ** 3 / 6.0 + z ** 4 / 24.0
     Q = dt * (1.0 - z / 2.0 + z ** 2 / 6.0 - z ** 3 / 24.0)
     return P, Q
+
+
+def rk4_affine_update(x, keep, gain, c):
+    """x_{n+1} = keep x_n + gain c: the RK4 step of x' = -rate x + c with c
+    frozen over the step, keep = P and gain = Q (times whatever scales c) of
+    :func:`rk4_affine_coefficients`. Plain arithmetic on arrays or scalars."""
+    return x * keep + gain * c
 
 
 def zhai_amplification(omega_dt, zeta=0.0, psi=ZHAI_PSI, phi=ZHAI_PHI):
@@ -168,6 +205,13 @@ def relaxation_coefficients(rate, dt):
     phi = _phi(z.astype(complex))
     phi1, phi2 = phi[1].real, phi[2].real
     return phi[0].real, dt * (phi1 - phi2), dt * phi2
+
+
+def relaxation_update(x, e, w0, w1, g0, g1):
+    """x_{n+1} = E x_n + W0 g_n + W1 g_{n+1}, the exact step of
+    :func:`relaxation_coefficients` (E, W0, W1) for the forcing g_n, g_{n+1}
+    at the ends of the step. Plain arithmetic on arrays or scalars."""
+    return x * e + (w0 * g0 + w1 * g1)
 
 
 def oscillator_propagator(mass, damping, stiffness, dt):
@@ -293,12 +337,13 @@ def oscillator_acceleration(z, v, f, mass, damping, stiffness):
     return (f - damping * v - stiffness * z) / mass
 
 
-def exponential_update(z, v, f, df, p0, p1, p2, p3, p4, p5, p6, p7):
-    """z_{n+1}, v_{n+1} from the propagator P of :func:`oscillator_propagator`.
-
-    Plain arithmetic on arrays or scalars: the numpy path applies it to whole
-    arrays, the fused kernels of pavement_fmu.kernels to one mode at a time.
+def exponential_update(z, v, f, f_prev, hold, p0, p1, p2, p3, p4, p5, p6, p7):
+    """z_{n+1}, v_{n+1} from the propagator P of :func:`oscillator_propagator`
+    (ETD2): the force linear over the step with the slope df = f_n - f_{n-1}
+    times ``hold``, 1, or 0 on the first step (the force held: no f_{n-1}
+    yet). Plain arithmetic on arrays or scalars.
     """
+    df = (f - f_prev) * hold
     return (((p0 * z + p1 * v) + p2 * f) + p3 * df,
             ((p4 * z + p5 * v) + p6 * f) + p7 * df)
 
@@ -344,8 +389,8 @@ class ExponentialState:
     def predict(self, dt):
         """Advance z and v by ``dt`` (s); f is left for accept()."""
         P = self.propagator(dt)
-        df = self.f - self.f_prev if self.steps > 0 else np.zeros_like(self.f)
-        self.z, self.v = exponential_update(self.z, self.v, self.f, df, *P)
+        hold = 0.0 if self.steps == 0 else 1.0
+        self.z, self.v = exponential_update(self.z, self.v, self.f, self.f_prev, hold, *P)
 
     def accept(self, f):
         """Store the force at the new time and shift the history."""
