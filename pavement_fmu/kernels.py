@@ -29,8 +29,9 @@ completes the pending accept into the slot S with a light pass
 (:meth:`FusedModes.sync`).
 
 **The physics is written once.** The kernels compile the per-mode laws of
-:mod:`pavement_fmu.model` (``modal_coefficients``, ``cubic_force``,
-``restoring_force``, ``nonlinear_force``, ``modal_acceleration``) and of
+:mod:`pavement_fmu.laws` (``modal_coefficients``, ``cubic_force``,
+``restoring_force``, ``nonlinear_force``, ``modal_force``,
+``modal_acceleration``) and of
 :mod:`vrcommon.integrators` (``exponential_update``,
 ``propagator_velocity_row``, ``oscillator_acceleration``) with numba,
 unchanged; the Zhai weights, RK4 and relaxation coefficients and the
@@ -60,7 +61,7 @@ import numpy as np
 from vrcommon import integrators
 from vrcommon.errors import SimulationError
 from vrcommon.integrators import ExponentialState, ZhaiState
-from . import model as _model
+from . import laws
 from .params import PARALLEL_MIN_MODES
 
 log = logging.getLogger(__name__)
@@ -77,8 +78,8 @@ except Exception as exc:                      # not installed, or a broken insta
 BLOCK_MODES = 4096
 
 #: the Python functions the kernels compile: their code is in the cache key
-LAWS = (_model.cubic_force, _model.restoring_force, _model.nonlinear_force,
-        _model.modal_acceleration, _model.modal_coefficients, integrators.zhai_update,
+LAWS = (laws.cubic_force, laws.restoring_force, laws.nonlinear_force, laws.modal_force,
+        laws.modal_acceleration, laws.modal_coefficients, integrators.zhai_update,
         integrators.exponential_update, integrators.propagator_velocity_row,
         integrators.rk4_affine_update, integrators.relaxation_update,
         integrators.oscillator_acceleration)
@@ -137,11 +138,12 @@ U_, V_, S_, H_, X1_, X2_ = range(6)
 SLOTS = 6
 
 if numba is not None:
-    _cubic = numba.njit(_model.cubic_force)
-    _restoring = numba.njit(_model.restoring_force)
-    _nonlinear = numba.njit(_model.nonlinear_force)
-    _acceleration = numba.njit(_model.modal_acceleration)
-    _coefficients = numba.njit(_model.modal_coefficients)
+    _cubic = numba.njit(laws.cubic_force)
+    _restoring = numba.njit(laws.restoring_force)
+    _nonlinear = numba.njit(laws.nonlinear_force)
+    _modal_force = numba.njit(laws.modal_force)
+    _acceleration = numba.njit(laws.modal_acceleration)
+    _coefficients = numba.njit(laws.modal_coefficients)
     _zhai_update = numba.njit(integrators.zhai_update)
     _exponential_update = numba.njit(integrators.exponential_update)
     _rk4_affine_update = numba.njit(integrators.rk4_affine_update)
@@ -302,7 +304,8 @@ def _build_passes(fingerprint, parallel, pending):
                         x1 = y[4, n]
                         x2 = y[5, n]
                         if pending:
-                            f = _load(f0, f1, f2, f3, sy, n) + _nonlinear(u, x1 + x2, K2, K3)
+                            f = _modal_force(_load(f0, f1, f2, f3, sy, n),
+                                             _nonlinear(u, x1 + x2, K2, K3))
                         else:
                             f = y[2, n]
                         g0 = _cubic(u, A1, A2, A3)
@@ -375,8 +378,8 @@ def _build(fingerprint, parallel):
                 for n in range(NN):
                     K1, K2, K3, A1, A2, A3 = _coefficients(a2, colf[0, n], s3x, colf[1, n], c)
                     if pending:
-                        y[2, n] = (_load(f0, f1, f2, f3, sy, n)
-                                   + _nonlinear(y[0, n], y[4, n] + y[5, n], K2, K3))
+                        y[2, n] = _modal_force(_load(f0, f1, f2, f3, sy, n),
+                                               _nonlinear(y[0, n], y[4, n] + y[5, n], K2, K3))
                     out[m, n] = _oscillator_acceleration(y[0, n], y[1, n], y[2, n], mass,
                                                          damping, K1)
 
