@@ -98,13 +98,10 @@ def time_kernel(run, seconds):
     """Best wall time (s) of the fused pass alone: the kernel called again
     with the arguments of one step (no Python around it)."""
     fast = run.pav.fast
-    # a step between steps has its accept pending: passes[True]
-    index = 1 if run.pav.exponential else 0
+    # a step between steps has its accept pending: the PENDING pass
     saved, calls = fast.passes, []
-    kernel = saved[True][index]
-    spy = list(saved[True])
-    spy[index] = lambda *a: calls.append(a)
-    fast.passes = {**saved, True: tuple(spy)}
+    kernel = saved[kernels.PENDING]
+    fast.passes = {**saved, kernels.PENDING: lambda *a: calls.append(a)}
     run.step()
     fast.passes = saved
     if fast.threads > 1:

@@ -136,6 +136,12 @@ ROWS = 4
 #: slots of a mode in the interleaved state (NM, SLOTS, NN)
 U_, V_, S_, H_, X1_, X2_ = range(6)
 SLOTS = 6
+#: what a pass does to each mode: complete the pending accept, then step
+#: (PENDING); step from U''_n (f_n) in the slot S (COMPLETED: the accept was
+#: completed apart); only complete the pending accept into S (ACCEPT)
+PENDING, COMPLETED, ACCEPT = range(3)
+#: length of a pass's array of step scalars (see _zhai_mode, _exponential_mode)
+STEP_SCALARS = 11
 
 if numba is not None:
     _cubic = numba.njit(laws.cubic_force)
@@ -149,7 +155,6 @@ if numba is not None:
     _rk4_affine_update = numba.njit(integrators.rk4_affine_update)
     _relaxation_update = numba.njit(integrators.relaxation_update)
     _velocity_row = numba.njit(integrators.propagator_velocity_row)
-    _oscillator_acceleration = numba.njit(integrators.oscillator_acceleration)
 
     @numba.njit
     def _load(f0, f1, f2, f3, sy, n):
@@ -158,7 +163,65 @@ if numba is not None:
 
     @numba.njit
     def _constants(c):
+        """The 11 scalars of an array, as a tuple (coefficient constants, step scalars)."""
         return (c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7], c[8], c[9], c[10])
+
+    # -- the per-mode updates: y = Y[m], n the column, k = modal_coefficients of
+    # the mode, load its R_n, s the step scalars; ``what`` is a constant of the
+    # calling pass, so once LLVM has inlined the call only its branch is left
+    # (numba's own inlining, inline="always", lost the vectorization: 144
+    # against 44-61 M mode-steps/s, Zhai pass at 1e5 modes, one thread)
+    @numba.njit
+    def _zhai_mode(what, y, p, n, k, load, s):
+        """Zhai: the pending accept U''_n = (R_n + S_n) / M, S_n the restoring
+        force of the mode's state U, U', X1, X2 at t_n (eq. 15); then X by RK4
+        with U held at U_n (eq. 20) and U, U' by eq. (19), U''_n into H.
+        s = (C, 1/M, dt, cz, cz_prev, cv, cv_prev, keep1, gain1, keep2, gain2)
+        (zhai_weights, Pavement._rk4_coefficients); p unused."""
+        K1, K2, K3, A1, A2, A3 = k
+        u, v, x1, x2 = y[U_, n], y[V_, n], y[X1_, n], y[X2_, n]
+        if what == COMPLETED:
+            a = y[S_, n]
+        else:
+            a = _acceleration(load, _restoring(u, v, x1 + x2, s[0], K1, K2, K3), s[1])
+        if what == ACCEPT:
+            y[S_, n] = a
+        else:
+            g = _cubic(u, A1, A2, A3)
+            y[U_, n], y[V_, n] = _zhai_update(u, v, a, y[H_, n], s[2], s[3], s[4], s[5], s[6])
+            y[H_, n] = a
+            y[X1_, n] = _rk4_affine_update(x1, s[7], s[8], g)
+            y[X2_, n] = _rk4_affine_update(x2, s[9], s[10], g)
+
+    @numba.njit
+    def _exponential_mode(what, y, p, n, k, load, s):
+        """Exponential (ETD2): the pending accept f_n = R_n + the nonlinear
+        force of the mode's state U, X1, X2 at t_n; then U, U' exactly through
+        f_n, f_{n-1} (slot H) and X exactly with the strain linear between
+        U_n and U_{n+1}, f_n into H. p = P[m]: the propagator's rows 0, 1, 2,
+        3, 7 (4, 5, 6 from 0, 1: propagator_velocity_row); s = (hold, E1, W01,
+        W11, E2, W02, W12, 1/M, C/M, -, -), hold = 0 on the first step, else
+        1 (Pavement._relaxation_coefficients)."""
+        K1, K2, K3, A1, A2, A3 = k
+        u, x1, x2 = y[U_, n], y[X1_, n], y[X2_, n]
+        if what == COMPLETED:
+            f = y[S_, n]
+        else:
+            f = _modal_force(load, _nonlinear(u, x1 + x2, K2, K3))
+        if what == ACCEPT:
+            y[S_, n] = f
+        else:
+            p0, p1 = p[0, n], p[1, n]
+            p4, p5, p6 = _velocity_row(p0, p1, K1, s[7], s[8])
+            u1, v1 = _exponential_update(u, y[V_, n], f, y[H_, n], s[0], p0, p1, p[2, n],
+                                         p[3, n], p4, p5, p6, p[4, n])
+            g0 = _cubic(u, A1, A2, A3)
+            g1 = _cubic(u1, A1, A2, A3)
+            y[U_, n] = u1
+            y[V_, n] = v1
+            y[H_, n] = f
+            y[X1_, n] = _relaxation_update(x1, s[1], s[2], s[3], g0, g1)
+            y[X2_, n] = _relaxation_update(x2, s[4], s[5], s[6], g0, g1)
 
     @numba.njit
     def _add_contact(acc, Y, sx, first, nx, m0, count):
@@ -177,9 +240,10 @@ if numba is not None:
             c2 = sx[i, m0 + 2] if count > 2 else 0.0
             c3 = sx[i, m0 + 3] if count > 3 else 0.0
             for n in range(NN):
-                acc[k, n] += ((c0 * y0[0, n] + c1 * y1[0, n]) + c2 * y2[0, n]) + c3 * y3[0, n]
-                acc[4 + k, n] += (((c0 * y0[1, n] + c1 * y1[1, n]) + c2 * y2[1, n])
-                                  + c3 * y3[1, n])
+                acc[k, n] += (((c0 * y0[U_, n] + c1 * y1[U_, n]) + c2 * y2[U_, n])
+                              + c3 * y3[U_, n])
+                acc[4 + k, n] += (((c0 * y0[V_, n] + c1 * y1[V_, n]) + c2 * y2[V_, n])
+                                  + c3 * y3[V_, n])
 
     @numba.njit(cache=True)
     def _reduce(T, syc, tire_x, nx, out):
@@ -201,38 +265,37 @@ if numba is not None:
                 out[4 + s] += tv * syc[s, n]
 
 
-def _build_passes(fingerprint, parallel, pending):
-    """The Zhai and exponential passes, serial or parallel, for a pending
-    accept (U''_n from the state and the load) or a completed one (U''_n
-    read from the slot S). ``pending`` is a constant of the closure, so each
-    variant compiles without the branch in its loop (a branch there, even on
-    a loop constant, kept LLVM from vectorizing: 228 against 264 M
-    mode-steps/s); the closure is part of numba's cache key.
+def _build_pass(fingerprint, parallel, exponential, what):
+    """The pass over the modes for an integrator and what it does (PENDING,
+    COMPLETED, ACCEPT), serial or parallel: the one loop nest, with the
+    per-mode update chosen by constants of the closure (part of numba's cache
+    key), so each variant compiles without the branches of the others (a
+    branch in the loop, even on a loop constant, kept LLVM from vectorizing:
+    228 against 264 M mode-steps/s).
     """
     prange = numba.prange
 
     @numba.njit(cache=True, parallel=parallel)
-    def zhai_pass(Y, rowf, colf, const, fsx, sy, step, sxc, first, nx, syc, tire_x, rows, T,
-                  out):
-        """One step of Zhai's method for every mode, the pending accept first.
+    def mode_pass(Y, P, rowf, colf, const, fsx, sy, step, sxc, first, nx, syc, tire_x, rows,
+                  T, out):
+        """Every mode's update, block by block of ``rows`` rows.
 
-        pending: U''_n = (R_n + restoring force of the state) / M (scale =
-        1/M, fsx = F_s sx_s at t_n), the restoring force recomputed from U,
-        U', X1, X2 as they are; else Y[:, S_] holds U''_n (sync). step = (C,
-        scale, dt, cu, cup, cv, cvp, keep1, gain1, keep2, gain2). On return
-        U, U', X are at t_{n+1}, H holds U''_n (S is not touched: the next
-        pass recomputes the restoring force, which is cheaper than streaming
-        it), and out the deflection (0:4) and its rate (4:8) at the tires
-        (shapes sxc, syc; nx distinct abscissae, tires first[k], tire s at
-        tire_x[s]); nx = 0: no contact.
+        Y (NM, SLOTS, NN) the interleaved state, updated in place; P (NM, 5,
+        NN) the exponential propagator's rows (else unused, (NM, 0, NN));
+        rowf, colf, const the factors of modal_coefficients (the
+        coefficients are recomputed per mode); fsx = F_s sx_s (4, NM) and sy
+        (4, NN) the separable factors of the pending accept's load R_n;
+        step the STEP_SCALARS of the update. The contact: the deflection
+        (0:4) and its rate (4:8) at the tires into out, from the updated U,
+        U' (shapes sxc, syc; nx distinct abscissae, tires first[k], tire s
+        at tire_x[s]; nx = 0: none), summed per block into T (nblocks, 8, NN)
+        and the blocks added in order.
         """
-        _key = len(fingerprint) + int(parallel) + int(pending)    # noqa: F841
+        _key = len(fingerprint) + int(parallel) + int(exponential) + what    # noqa: F841
         NM, _, NN = Y.shape
         nblocks = T.shape[0]
         c = _constants(const)
-        damping, scale, dt, cu, cup, cv, cvp = (step[0], step[1], step[2], step[3],
-                                                  step[4], step[5], step[6])
-        keep1, gain1, keep2, gain2 = step[7], step[8], step[9], step[10]
+        s = _constants(step)
         for b in prange(nblocks):
             acc = T[b]
             acc[:, :] = 0.0
@@ -242,161 +305,31 @@ def _build_passes(fingerprint, parallel, pending):
                 for m in range(m0, m0 + count):
                     f0, f1, f2, f3 = fsx[0, m], fsx[1, m], fsx[2, m], fsx[3, m]
                     a2, s3x = rowf[0, m], rowf[1, m]
-                    y = Y[m]
+                    y, p = Y[m], P[m]
                     for n in range(NN):
-                        K1, K2, K3, A1, A2, A3 = _coefficients(a2, colf[0, n], s3x,
-                                                               colf[1, n], c)
-                        u = y[0, n]
-                        v = y[1, n]
-                        x1 = y[4, n]
-                        x2 = y[5, n]
-                        if pending:
-                            a = _acceleration(_load(f0, f1, f2, f3, sy, n),
-                                              _restoring(u, v, x1 + x2, damping, K1, K2, K3),
-                                              scale)
+                        k = _coefficients(a2, colf[0, n], s3x, colf[1, n], c)
+                        load = _load(f0, f1, f2, f3, sy, n)
+                        if exponential:
+                            _exponential_mode(what, y, p, n, k, load, s)
                         else:
-                            a = y[2, n]
-                        ap = y[3, n]
-                        g = _cubic(u, A1, A2, A3)
-                        y[0, n], y[1, n] = _zhai_update(u, v, a, ap, dt, cu, cup, cv, cvp)
-                        y[3, n] = a
-                        y[4, n] = _rk4_affine_update(x1, keep1, gain1, g)
-                        y[5, n] = _rk4_affine_update(x2, keep2, gain2, g)
+                            _zhai_mode(what, y, p, n, k, load, s)
                 _add_contact(acc, Y, sxc, first, nx, m0, count)
         _reduce(T, syc, tire_x, nx, out)
 
-    @numba.njit(cache=True, parallel=parallel)
-    def exponential_pass(Y, rowf, colf, const, P, fsx, sy, step, sxc, first, nx, syc, tire_x,
-                         rows, T, out):
-        """One exponential (ETD2) step for every mode, the pending accept first.
-
-        pending: f_n = R_n + the nonlinear force of the state (fsx = F_s sx_s
-        at t_n), recomputed from U, X1, X2 as they are; else Y[:, S_] holds
-        the explicit force f_n itself (sync); H holds f_{n-1}; P[m, :, n] the
-        propagator's rows 0, 1, 2, 3, 7 (4, 5, 6 follow from 0, 1:
-        propagator_velocity_row); step = (hold, E1, W01, W11, E2, W02, W12,
-        1/M, C/M), hold = 0 on the first step (force held), else 1, and
-        X <- E X + W0 G(U_n) + W1 G(U_{n+1}) (Pavement._relaxation_coefficients).
-        On return H holds f_n (S is not touched); out as zhai_pass.
-        """
-        _key = len(fingerprint) + int(parallel) + int(pending)    # noqa: F841
-        NM, _, NN = Y.shape
-        nblocks = T.shape[0]
-        c = _constants(const)
-        hold, e1, w01, w11, e2, w02, w12 = (step[0], step[1], step[2], step[3], step[4],
-                                            step[5], step[6])
-        inverse_mass, damping_rate = step[7], step[8]
-        for b in prange(nblocks):
-            acc = T[b]
-            acc[:, :] = 0.0
-            m_end = min(NM, (b + 1) * rows)
-            for m0 in range(b * rows, m_end, ROWS):
-                count = min(ROWS, m_end - m0)
-                for m in range(m0, m0 + count):
-                    f0, f1, f2, f3 = fsx[0, m], fsx[1, m], fsx[2, m], fsx[3, m]
-                    a2, s3x = rowf[0, m], rowf[1, m]
-                    y = Y[m]
-                    p = P[m]
-                    for n in range(NN):
-                        K1, K2, K3, A1, A2, A3 = _coefficients(a2, colf[0, n], s3x,
-                                                               colf[1, n], c)
-                        u = y[0, n]
-                        x1 = y[4, n]
-                        x2 = y[5, n]
-                        if pending:
-                            f = _modal_force(_load(f0, f1, f2, f3, sy, n),
-                                             _nonlinear(u, x1 + x2, K2, K3))
-                        else:
-                            f = y[2, n]
-                        g0 = _cubic(u, A1, A2, A3)
-                        p0, p1 = p[0, n], p[1, n]
-                        p4, p5, p6 = _velocity_row(p0, p1, K1, inverse_mass, damping_rate)
-                        u1, v1 = _exponential_update(u, y[1, n], f, y[3, n], hold, p0, p1,
-                                                     p[2, n], p[3, n], p4, p5, p6, p[4, n])
-                        g1 = _cubic(u1, A1, A2, A3)
-                        y[0, n] = u1
-                        y[1, n] = v1
-                        y[3, n] = f
-                        y[4, n] = _relaxation_update(x1, e1, w01, w11, g0, g1)
-                        y[5, n] = _relaxation_update(x2, e2, w02, w12, g0, g1)
-                _add_contact(acc, Y, sxc, first, nx, m0, count)
-        _reduce(T, syc, tire_x, nx, out)
-
-    return zhai_pass, exponential_pass
-
-
-def _build(fingerprint, parallel):
-    """The three kernels, serial or parallel; the closure over (fingerprint,
-    parallel) is part of numba's cache key.
-
-    The state of a mode is interleaved by rows, Y[m, slot, n] (one stream
-    per row; LLVM vectorizes the loop over n without runtime alias checks
-    between a dozen arrays), the coefficients come from modal_coefficients
-    per mode (no coefficient arrays to stream). The elastic case and the
-    first step are flags in the arithmetic (keep = 1, gain = 0; hold = 0),
-    not branches in the loop.
-    """
-    prange = numba.prange
-
-    @numba.njit(cache=True, parallel=parallel)
-    def complete_accept(Y, rowf, colf, const, exponential, damping, fsx, sy, scale, rows,
-                        nblocks):
-        """The pending accept alone: Y[:, S_] <- (R + S) * scale, S the
-        restoring force of the state (Zhai, scale = 1/M: U''), or its
-        nonlinear force (exponential, scale = 1: f)."""
-        _key = len(fingerprint) + int(parallel)    # noqa: F841 (in the cache key)
-        NM, _, NN = Y.shape
-        c = _constants(const)
-        for b in prange(nblocks):
-            for m in range(b * rows, min(NM, (b + 1) * rows)):
-                f0, f1, f2, f3 = fsx[0, m], fsx[1, m], fsx[2, m], fsx[3, m]
-                a2, s3x = rowf[0, m], rowf[1, m]
-                y = Y[m]
-                for n in range(NN):
-                    K1, K2, K3, A1, A2, A3 = _coefficients(a2, colf[0, n], s3x, colf[1, n], c)
-                    if exponential:
-                        r = _nonlinear(y[0, n], y[4, n] + y[5, n], K2, K3)
-                    else:
-                        r = _restoring(y[0, n], y[1, n], y[4, n] + y[5, n], damping, K1, K2,
-                                       K3)
-                    y[2, n] = _acceleration(_load(f0, f1, f2, f3, sy, n), r, scale)
-
-    @numba.njit(cache=True, parallel=parallel)
-    def exponential_acceleration(Y, fsx, sy, rowf, colf, const, pending, mass, damping, rows,
-                                 nblocks, out):
-        """Complete a pending accept (pending: Y[:, S_] <- f = R + the nonlinear
-        force of the state, fsx = F_s sx_s) and out <- (f - C U' - K1 U) / M
-        (ExponentialState.a), in one pass."""
-        _key = len(fingerprint) + int(parallel)    # noqa: F841 (in the cache key)
-        NM, _, NN = Y.shape
-        c = _constants(const)
-        for b in prange(nblocks):
-            for m in range(b * rows, min(NM, (b + 1) * rows)):
-                f0, f1, f2, f3 = fsx[0, m], fsx[1, m], fsx[2, m], fsx[3, m]
-                a2, s3x = rowf[0, m], rowf[1, m]
-                y = Y[m]
-                for n in range(NN):
-                    K1, K2, K3, A1, A2, A3 = _coefficients(a2, colf[0, n], s3x, colf[1, n], c)
-                    if pending:
-                        y[2, n] = _modal_force(_load(f0, f1, f2, f3, sy, n),
-                                               _nonlinear(y[0, n], y[4, n] + y[5, n], K2, K3))
-                    out[m, n] = _oscillator_acceleration(y[0, n], y[1, n], y[2, n], mass,
-                                                         damping, K1)
-
-    passes = {pending: _build_passes(fingerprint, parallel, pending) for pending in (True, False)}
-    return passes, complete_accept, exponential_acceleration
+    return mode_pass
 
 
 _KERNELS = {}
 
 
-def kernels(parallel):
-    """({pending: (zhai_pass, exponential_pass)}, complete_accept,
-    exponential_acceleration), built once per process (compiled on first use)."""
-    parallel = bool(parallel)
-    if parallel not in _KERNELS:
-        _KERNELS[parallel] = _build(laws_fingerprint(), parallel)
-    return _KERNELS[parallel]
+def kernels(parallel, exponential):
+    """{PENDING, COMPLETED, ACCEPT: the pass} for an integrator, serial or
+    parallel, built once per process (each compiled on first use)."""
+    key = (bool(parallel), bool(exponential))
+    if key not in _KERNELS:
+        _KERNELS[key] = {what: _build_pass(laws_fingerprint(), *key, what)
+                         for what in (PENDING, COMPLETED, ACCEPT)}
+    return _KERNELS[key]
 
 
 class FusedModes:
@@ -422,14 +355,15 @@ class FusedModes:
         self.rows = -(-rows // ROWS) * ROWS
         self.nblocks = -(-NM // self.rows)
         self.threads = resolve_threads(p.threads, NM * NN)
-        self.passes, self.complete_accept, self.exponential_acceleration = \
-            kernels(self.threads > 1)
+        #: {PENDING, COMPLETED, ACCEPT: the pass} of the pavement's integrator
+        self.passes = kernels(self.threads > 1, pavement.exponential)
         self.Y = np.zeros((NM, SLOTS, NN))
         self._T = np.zeros((self.nblocks, 8, NN))
         self._out = np.zeros(8)
         self._zero_x = np.zeros((4, NM))
         self._zero_y = np.zeros((4, NN))
         self._no_tires = np.zeros(4, dtype=np.int64)
+        self._no_propagator = np.zeros((NM, 0, NN))
         self._constants = np.array(pavement.coefficient_constants, dtype=float)
         self._contact_cache = (None, None)
         self._propagator = (None, None)
@@ -449,8 +383,6 @@ class FusedModes:
         for k, name in enumerate(slots):
             setattr(st, name, Y[:, k, :])
         pav._internal = Y[:, X1_:X2_ + 1, :].transpose(1, 0, 2)
-        if pav.exponential:
-            st.acceleration_hook = self._acceleration
         self._dt = None            # a predict not yet run
         self._load = None          # (F_s sx_s, sy) of an accept not yet completed
         self._predicted = False    # the pass ran, its accept has not come
@@ -538,49 +470,27 @@ class FusedModes:
         if self.threads > 1:
             numba.set_num_threads(self.threads)
         first = st.steps == 0
-        common = (self.Y, pav.row_factors, pav.col_factors, self._constants)
-        zhai_pass, exponential_pass = self.passes[pending]
         if pav.exponential:
             E, W0, W1 = (np.ravel(c) for c in pav._relaxation_coefficients(dt)) if visco else \
                 (np.ones(2), np.zeros(2), np.zeros(2))
             # the scalars of oscillator_propagator's identities, the same expressions
             inverse_mass = 1.0 / st.mass
-            step = np.array([0.0 if first else 1.0, E[0], W0[0], W1[0], E[1], W0[1], W1[1],
-                             inverse_mass, st.damping * inverse_mass])
-            exponential_pass(*common, self._propagator_rows(dt), fsx, sy, step, *contact,
-                             self.rows, self._T, self._out)
+            P = self._propagator_rows(dt)
+            step = [0.0 if first else 1.0, E[0], W0[0], W1[0], E[1], W0[1], W1[1],
+                    inverse_mass, st.damping * inverse_mass, 0.0, 0.0]
         else:
             keep, gain = (np.ravel(c) for c in pav._rk4_coefficients(dt)) if visco else \
                 (np.ones(2), np.zeros(2))
-            k1, k2, g1, g2 = keep[0], keep[1], gain[0], gain[1]
+            P = self._no_propagator
             # the weights of ZhaiState.predict
-            step = np.array([pav.modal_damping, scale, dt,
-                             *integrators.zhai_weights(dt, st.psi, st.phi, first),
-                             k1, g1, k2, g2])
-            zhai_pass(*common, fsx, sy, step, *contact, self.rows, self._T, self._out)
+            step = [pav.modal_damping, scale, dt,
+                    *integrators.zhai_weights(dt, st.psi, st.phi, first),
+                    keep[0], gain[0], keep[1], gain[1]]
+        self.passes[PENDING if pending else COMPLETED](
+            self.Y, P, pav.row_factors, pav.col_factors, self._constants, fsx, sy,
+            np.array(step), *contact, self.rows, self._T, self._out)
         self._load = None
         self._predicted = True
-
-    def _acceleration(self):
-        """ExponentialState.a of the completed state, by a kernel (the FMU
-        checks it after every step); a pending accept is completed in the same pass."""
-        if self._dt is not None:
-            self._run(None)
-        pav = self.pav
-        if self._predicted:                   # mid-step: as the view of state() has it
-            st = pav._state
-            return integrators.oscillator_acceleration(st.z, st.v, st.f_prev, st.mass,
-                                                       st.damping, st.stiffness)
-        pending = self._load is not None
-        fsx, sy = self._load if pending else (self._zero_x, self._zero_y)
-        self._load = None
-        out = np.empty((pav.params.NM, pav.params.NN))
-        if self.threads > 1:
-            numba.set_num_threads(self.threads)
-        self.exponential_acceleration(self.Y, fsx, sy, pav.row_factors, pav.col_factors,
-                                      self._constants, pending, float(pav.modal_mass),
-                                      float(pav.modal_damping), self.rows, self.nblocks, out)
-        return out
 
     # -- the state between steps -------------------------------------------------
     def sync(self):
@@ -593,9 +503,11 @@ class FusedModes:
             if self.threads > 1:
                 numba.set_num_threads(self.threads)
             pav = self.pav
-            self.complete_accept(self.Y, pav.row_factors, pav.col_factors, self._constants,
-                                 pav.exponential, float(pav.modal_damping), fsx, sy,
-                                 self._scale(), self.rows, self.nblocks)
+            step = np.zeros(STEP_SCALARS)
+            step[:2] = pav.modal_damping, self._scale()
+            self.passes[ACCEPT](self.Y, self._no_propagator, pav.row_factors, pav.col_factors,
+                                self._constants, fsx, sy, step, self._zero_x, self._no_tires, 0,
+                                self._zero_y, self._no_tires, self.rows, self._T, self._out)
             self._load = None
 
     def state(self):
@@ -610,7 +522,6 @@ class FusedModes:
         view.__dict__.update(st.__dict__)
         if isinstance(st, ExponentialState):
             view.f, view.f_prev = st.f_prev, np.full(st.f.shape, np.nan)
-            view.acceleration_hook = None
         else:
             assert isinstance(st, ZhaiState)
             view.a, view.a_prev = st.a_prev, np.full(st.a.shape, np.nan)

@@ -397,15 +397,9 @@ class ExponentialState:
         self.f_prev, self.f = self.f, np.array(f, dtype=float)
         self.steps += 1
 
-    #: a faster evaluation of :attr:`a` a user of the state may install
-    #: (pavement_fmu.kernels.FusedModes does), or None
-    acceleration_hook = None
-
     @property
     def a(self):
         """Acceleration (f - c v - k z)/m at the current time."""
-        if self.acceleration_hook is not None:
-            return self.acceleration_hook()
         return oscillator_acceleration(self.z, self.v, self.f, self.mass, self.damping,
                                        self.stiffness)
 
