@@ -1,47 +1,59 @@
 """Fused numba kernels of the pavement's modal update: one pass over the modes per step.
 
-The numpy path of :class:`pavement_fmu.model.Pavement` takes a step in three
-calls, each a few passes over the (NM, NN) arrays::
+The numpy path (:class:`pavement_fmu.model.NumpyModes`) takes a step in
+three calls, each a few passes over the (NM, NN) arrays::
 
     predict(dt)         Zhai: X <- keep X + gain G(U_n) (RK4 of eq. 14, U held),
                         then U, U' (eq. 19); exponential: U, U' exactly, then X
                         exactly with G linear between U_n and U_{n+1}
-    contact(x, y, vx)   w, dw/dt at the tires from the predicted U, U'
+    contact(x, y)       w, dw/dt at the tires from the predicted U, U'
     accept(F, x, y)     U'' = (R + restoring force) / M (eq. 15), or the
                         explicit force f = R + nonlinear force (exponential)
 
-:class:`FusedModes` does the same in **one pass over the modes per step**.
-The pass runs when the contact is asked for (then the positions at t_{n+1}
-are known and the sines at them do not depend on the force) and carries the
-accept of the *previous* step with it: each mode first forms
-U''_n = (R_n + S_n) / M, S_n its restoring force (everything of eq. 15 but
-inertia and load) computed from its state U, U', X1, X2 at t_n, and the
-modal load R_n = sum_s F_s sin(a_m x_s) sin(b_n y_s) rebuilt from its
-separable factors. The state is interleaved by rows, Y[m, slot, n] (U, U',
-S, U''_{n-1} or f_{n-1}, X1, X2; the slot S holds U''_n (f_n) only when an
-accept was completed apart, see below), and the coefficients K1..K3,
-A1..A3 are recomputed per mode from row and column factors, so a step
-reads and writes five values per mode and nothing else (the exponential
-pass also reads five propagator coefficients): recomputing S costs a few
-flops, storing it for the next pass 16 bytes of memory traffic a mode.
-Reading the state between steps (``Pavement.state``, ``get_state``) first
-completes the pending accept into the slot S with a light pass
-(:meth:`FusedModes.sync`).
+:class:`FusedModes`, the other stepper of the contract
+:class:`pavement_fmu.model.ModeStepper`, does the same in **one pass over
+the modes per step**. The pass runs when the contact is asked for (then the
+positions at t_{n+1} are known and the sines at them do not depend on the
+force) and carries the accept of the *previous* step with it: each mode
+first forms U''_n = (R_n + S_n) / M, S_n its restoring force (everything of
+eq. 15 but inertia and load) computed from its state U, U', X1, X2 at t_n,
+and the modal load R_n = sum_s F_s sin(a_m x_s) sin(b_n y_s) rebuilt from
+its separable factors. The state is FusedModes' own, interleaved by rows,
+Y[m, slot, n] (U, U', S, U''_{n-1} or f_{n-1}, X1, X2; the slot S holds
+U''_n (f_n) only when an accept was completed apart, see below), and the
+coefficients K1..K3, A1..A3 are recomputed per mode from row and column
+factors, so a step reads and writes five values per mode and nothing else
+(the exponential pass also reads five propagator coefficients): recomputing
+S costs a few flops, storing it for the next pass 16 bytes of memory
+traffic a mode. Reading the state between steps (``Pavement.state``,
+``get_state``) first completes the pending accept into the slot S with a
+light pass (:meth:`FusedModes.sync`) and then sees views of Y.
+
+**One loop nest.** Every pass is :func:`_build_pass`'s loop over blocks of
+rows, rows and modes, with the contact's partial sums per block. What it
+does to a mode is chosen by constants of its closure: the integrator
+(:func:`_zhai_mode`, :func:`_exponential_mode`) and what the pass does
+(PENDING: complete the pending accept, then step; COMPLETED: step from the
+slot S; ACCEPT: only complete the pending accept, for :meth:`FusedModes.sync`).
+Each of the six variants compiles with its own branch only.
 
 **The physics is written once.** The kernels compile the per-mode laws of
 :mod:`pavement_fmu.laws` (``modal_coefficients``, ``cubic_force``,
 ``restoring_force``, ``nonlinear_force``, ``modal_force``,
-``modal_acceleration``) and of
-:mod:`vrcommon.integrators` (``exponential_update``,
-``propagator_velocity_row``, ``oscillator_acceleration``) with numba,
-unchanged; the Zhai weights, RK4 and relaxation coefficients and the
-oscillator propagator come from the same Python code as the numpy path. No
-fastmath: the per-mode arithmetic is the numpy path's operation for
-operation, so a mode's update is bit-identical given the same inputs; what
-differs is the order of the sums over the tires (the load) and over the
-modes (the contact), i.e. round-off. What guards the equivalence is
+``modal_acceleration``) and the per-mode updates of
+:mod:`vrcommon.integrators` (``zhai_update``, ``exponential_update``,
+``propagator_velocity_row``, ``rk4_affine_update``, ``relaxation_update``)
+with numba, unchanged; the Zhai weights (``zhai_weights``), RK4 and
+relaxation coefficients and the oscillator propagator come from the same
+Python code as the numpy path. No fastmath: the per-mode arithmetic is the
+numpy path's operation for operation, so a mode's update is bit-identical
+given the same inputs; what differs is the order of the sums over the tires
+(the load) and over the modes (the contact), i.e. round-off. What guards
+the equivalence is
 ``tests/test_kernels.py::test_fused_kernel_equals_the_numpy_path_*``
-(coupled reference runs, both integrators, through the FMU too).
+(coupled reference runs, both integrators, through the FMU too). This
+module does not import :mod:`pavement_fmu.model` (which imports it when
+``fast_kernel`` is set): it is given the Pavement and reads it.
 
 **Threads.** The modes are taken in fixed blocks of rows (about BLOCK_MODES
 modes each); each block sums its own share of the contact, and the shares
@@ -60,7 +72,7 @@ import numpy as np
 
 from vrcommon import integrators
 from vrcommon.errors import SimulationError
-from vrcommon.integrators import ExponentialState, ZhaiState
+from vrcommon.integrators import oscillator_propagator, zhai_weights
 from . import laws
 from .params import PARALLEL_MIN_MODES
 
@@ -81,8 +93,7 @@ BLOCK_MODES = 4096
 LAWS = (laws.cubic_force, laws.restoring_force, laws.nonlinear_force, laws.modal_force,
         laws.modal_acceleration, laws.modal_coefficients, integrators.zhai_update,
         integrators.exponential_update, integrators.propagator_velocity_row,
-        integrators.rk4_affine_update, integrators.relaxation_update,
-        integrators.oscillator_acceleration)
+        integrators.rk4_affine_update, integrators.relaxation_update)
 
 _warned = False
 
@@ -177,7 +188,7 @@ if numba is not None:
         force of the mode's state U, U', X1, X2 at t_n (eq. 15); then X by RK4
         with U held at U_n (eq. 20) and U, U' by eq. (19), U''_n into H.
         s = (C, 1/M, dt, cz, cz_prev, cv, cv_prev, keep1, gain1, keep2, gain2)
-        (zhai_weights, Pavement._rk4_coefficients); p unused."""
+        (zhai_weights, Pavement.internal_rk4_coefficients); p unused."""
         K1, K2, K3, A1, A2, A3 = k
         u, v, x1, x2 = y[U_, n], y[V_, n], y[X1_, n], y[X2_, n]
         if what == COMPLETED:
@@ -201,7 +212,7 @@ if numba is not None:
         U_n and U_{n+1}, f_n into H. p = P[m]: the propagator's rows 0, 1, 2,
         3, 7 (4, 5, 6 from 0, 1: propagator_velocity_row); s = (hold, E1, W01,
         W11, E2, W02, W12, 1/M, C/M, -, -), hold = 0 on the first step, else
-        1 (Pavement._relaxation_coefficients)."""
+        1 (Pavement.internal_exact_coefficients)."""
         K1, K2, K3, A1, A2, A3 = k
         u, x1, x2 = y[U_, n], y[X1_, n], y[X2_, n]
         if what == COMPLETED:
@@ -333,14 +344,16 @@ def kernels(parallel, exponential):
 
 
 class FusedModes:
-    """The fused step of a Pavement's modes; the Pavement delegates predict,
-    contact and accept to it when ``fast_kernel`` is set.
+    """The fused stepper of a Pavement's modes (a :class:`pavement_fmu.model.ModeStepper`):
+    one pass over the modes per step, the Pavement's stepper when
+    ``fast_kernel`` is set and numba imports.
 
-    The state is the numpy path's (``pavement._state``, ``pavement._internal``)
-    with its arrays made views of one interleaved array Y (NM, 6, NN) the
-    kernels update in place; while an accept is pending (after it until the
-    next pass) the acceleration (exponential: explicit force) slot is stale,
-    and :meth:`sync` completes it when the state is read.
+    It keeps the state in one interleaved array Y (NM, SLOTS, NN) that the
+    passes update in place: per mode U, U', S (U''_n or f_n once an accept is
+    completed apart), H (U''_{n-1} or f_{n-1}; after a pass U''_n or f_n),
+    X1, X2. A predict is run in the contact, an accept is left pending (its
+    load factors) until the next pass; :meth:`state` completes it first
+    (:meth:`sync`) and gives the numpy path's state over views of Y.
 
     Parameters
     ----------
@@ -358,6 +371,10 @@ class FusedModes:
         #: {PENDING, COMPLETED, ACCEPT: the pass} of the pavement's integrator
         self.passes = kernels(self.threads > 1, pavement.exponential)
         self.Y = np.zeros((NM, SLOTS, NN))
+        #: the steps taken
+        self.steps = 0
+        self._names = (("z", "v", "f", "f_prev") if pavement.exponential
+                       else ("z", "v", "a", "a_prev"))         # of slots U_, V_, S_, H_
         self._T = np.zeros((self.nblocks, 8, NN))
         self._out = np.zeros(8)
         self._zero_x = np.zeros((4, NM))
@@ -367,28 +384,20 @@ class FusedModes:
         self._constants = np.array(pavement.coefficient_constants, dtype=float)
         self._contact_cache = (None, None)
         self._propagator = (None, None)
-        self.reset()
-
-    def reset(self):
-        """The pavement's state was set whole (start, set_state): copy it into
-        Y, point the state's arrays at Y; nothing pending."""
-        pav = self.pav
-        st = pav._state
-        Y = self.Y
-        slots = self._slots(st)
-        for k, name in enumerate(slots):
-            Y[:, k, :] = getattr(st, name)
-        Y[:, X1_, :] = pav._internal[0]
-        Y[:, X2_, :] = pav._internal[1]
-        for k, name in enumerate(slots):
-            setattr(st, name, Y[:, k, :])
-        pav._internal = Y[:, X1_:X2_ + 1, :].transpose(1, 0, 2)
         self._dt = None            # a predict not yet run
         self._load = None          # (F_s sx_s, sy) of an accept not yet completed
         self._predicted = False    # the pass ran, its accept has not come
 
-    def _slots(self, st):
-        return ("z", "v", "f", "f_prev") if self.pav.exponential else ("z", "v", "a", "a_prev")
+    def reset(self, saved, internal):
+        """Copy the state into Y; nothing pending (ModeStepper.reset)."""
+        Y = self.Y
+        for k, name in enumerate(self._names):
+            Y[:, k, :] = saved[name]
+        Y[:, X1_:X2_ + 1, :] = np.asarray(internal, dtype=float).transpose(1, 0, 2)
+        self.steps = int(saved["steps"])
+        self._dt = None
+        self._load = None
+        self._predicted = False
 
     # -- the step ----------------------------------------------------------------
     def predict(self, dt):
@@ -399,7 +408,8 @@ class FusedModes:
     def contact(self, x, y):
         """w, dw/dt at the tires; runs the pending predict with the contact in it."""
         if self._dt is None:
-            return self.pav.deflection(x, y)
+            state, _ = self.state()
+            return self.pav.deflection(x, y, state.z, state.v)
         self._run(self._contact_shapes(x, y))
         return self._out[:4].copy(), self._out[4:].copy()
 
@@ -426,42 +436,32 @@ class FusedModes:
     def accept(self, force, x, y):
         if self._dt is not None:
             self._run(None)
-        pav = self.pav
-        st = pav._state
         if not self._predicted:
             # an accept without a predict (the numpy path shifts the history
             # and recomputes the acceleration at the same state): exactly so,
             # the pending accept below recomputing it from the state
             self.sync()
             self.Y[:, H_, :] = self.Y[:, S_, :]
-        sx, sy = pav.mode_shapes(x, y)
+        sx, sy = self.pav.mode_shapes(x, y)
         self._load = (np.asarray(force, dtype=float)[:, None] * sx, sy)
         self._predicted = False
-        st.steps += 1
-
-    def _scale(self):
-        """What multiplies R + S to complete an accept: 1/M (Zhai), 1 (exponential)."""
-        return 1.0 if self.pav.exponential else float(self.pav.inverse_mass)
+        self.steps += 1
 
     def _propagator_rows(self, dt):
         """The exponential propagator's rows 0, 1, 2, 3, 7 interleaved by mode
         rows, (NM, 5, NN) (rows 4, 5, 6 follow from 0 and 1)."""
         if self._propagator[0] != dt:
-            st = self.pav._state
-            P = st.propagator(dt)
+            pav = self.pav
+            P = oscillator_propagator(pav.modal_mass, pav.modal_damping, pav.modal_stiffness, dt)
             self._propagator = (dt, np.ascontiguousarray(P[[0, 1, 2, 3, 7]].transpose(1, 0, 2)))
-            st._cache = (None, None)           # not kept twice: only the kernel needs it
         return self._propagator[1]
 
     def _run(self, contact):
+        """The pass of the pending predict, its contact (or none) in it."""
         pav = self.pav
-        st = pav._state
         dt, self._dt = self._dt, None
         pending = self._load is not None
-        if not pending:                    # the accept is complete: S holds U'' (or f)
-            fsx, sy, scale = self._zero_x, self._zero_y, 1.0
-        else:
-            (fsx, sy), scale = self._load, self._scale()
+        fsx, sy = self._load if pending else (self._zero_x, self._zero_y)
         visco = pav.params.viscoelastic
         # (X stays 0 and X1 + X2 = 0.0, the numpy path's hereditary force,
         # with keep = 1 and gains 0 for an elastic asphalt)
@@ -469,22 +469,22 @@ class FusedModes:
             contact = (self._zero_x, self._no_tires, 0, self._zero_y, self._no_tires)
         if self.threads > 1:
             numba.set_num_threads(self.threads)
-        first = st.steps == 0
+        first = self.steps == 0
         if pav.exponential:
-            E, W0, W1 = (np.ravel(c) for c in pav._relaxation_coefficients(dt)) if visco else \
-                (np.ones(2), np.zeros(2), np.zeros(2))
+            E, W0, W1 = (np.ravel(c) for c in pav.internal_exact_coefficients(dt)) if visco \
+                else (np.ones(2), np.zeros(2), np.zeros(2))
             # the scalars of oscillator_propagator's identities, the same expressions
-            inverse_mass = 1.0 / st.mass
+            inverse_mass = 1.0 / pav.modal_mass
             P = self._propagator_rows(dt)
             step = [0.0 if first else 1.0, E[0], W0[0], W1[0], E[1], W0[1], W1[1],
-                    inverse_mass, st.damping * inverse_mass, 0.0, 0.0]
+                    inverse_mass, pav.modal_damping * inverse_mass, 0.0, 0.0]
         else:
-            keep, gain = (np.ravel(c) for c in pav._rk4_coefficients(dt)) if visco else \
+            keep, gain = (np.ravel(c) for c in pav.internal_rk4_coefficients(dt)) if visco else \
                 (np.ones(2), np.zeros(2))
             P = self._no_propagator
             # the weights of ZhaiState.predict
-            step = [pav.modal_damping, scale, dt,
-                    *integrators.zhai_weights(dt, st.psi, st.phi, first),
+            step = [pav.modal_damping, pav.inverse_mass, dt,
+                    *zhai_weights(dt, *pav.zhai_parameters, first=first),
                     keep[0], gain[0], keep[1], gain[1]]
         self.passes[PENDING if pending else COMPLETED](
             self.Y, P, pav.row_factors, pav.col_factors, self._constants, fsx, sy,
@@ -494,8 +494,8 @@ class FusedModes:
 
     # -- the state between steps -------------------------------------------------
     def sync(self):
-        """Run a pending predict and complete a pending accept, so the
-        pavement's arrays hold the numpy path's state."""
+        """Run a pending predict and complete a pending accept, so Y holds the
+        numpy path's state."""
         if self._dt is not None:
             self._run(None)
         if self._load is not None:
@@ -504,25 +504,23 @@ class FusedModes:
                 numba.set_num_threads(self.threads)
             pav = self.pav
             step = np.zeros(STEP_SCALARS)
-            step[:2] = pav.modal_damping, self._scale()
+            step[:2] = pav.modal_damping, pav.inverse_mass
             self.passes[ACCEPT](self.Y, self._no_propagator, pav.row_factors, pav.col_factors,
                                 self._constants, fsx, sy, step, self._zero_x, self._no_tires, 0,
                                 self._zero_y, self._no_tires, self.rows, self._T, self._out)
             self._load = None
 
     def state(self):
-        """The integrator state as the numpy path has it. Between a contact and
-        its accept (mid-step) a view: z, v predicted, a = U''_n (f = f_n) and
-        a_prev (f_prev) not kept by the fused pass, NaN."""
+        """(integrator state, X1 and X2) as the numpy path has them, over views
+        of Y (ModeStepper.state). Mid-step (between a contact and its accept):
+        z, v predicted, a = U''_n (f = f_n), and a_prev (f_prev), which the
+        pass does not keep, NaN."""
         self.sync()
-        st = self.pav._state
-        if not self._predicted:
-            return st
-        view = object.__new__(type(st))
-        view.__dict__.update(st.__dict__)
-        if isinstance(st, ExponentialState):
-            view.f, view.f_prev = st.f_prev, np.full(st.f.shape, np.nan)
+        Y = self.Y
+        if self._predicted:
+            third, prev = Y[:, H_, :], np.full(Y[:, H_, :].shape, np.nan)
         else:
-            assert isinstance(st, ZhaiState)
-            view.a, view.a_prev = st.a_prev, np.full(st.a.shape, np.nan)
-        return view
+            third, prev = Y[:, S_, :], Y[:, H_, :]
+        state = self.pav.integrator_state(Y[:, U_, :], Y[:, V_, :], third, prev, self.steps,
+                                          copy=False)
+        return state, Y[:, X1_:X2_ + 1, :].transpose(1, 0, 2)

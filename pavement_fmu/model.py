@@ -15,20 +15,29 @@ matrix products, never a loop over modes.
 The per-mode laws are the functions of :mod:`pavement_fmu.laws`
 (:func:`~pavement_fmu.laws.modal_coefficients`, :func:`~pavement_fmu.laws.cubic_force`,
 :func:`~pavement_fmu.laws.restoring_force`, :func:`~pavement_fmu.laws.nonlinear_force`,
-:func:`~pavement_fmu.laws.modal_force`, :func:`~pavement_fmu.laws.modal_acceleration`):
-plain arithmetic that this numpy path applies to whole arrays and the fused
+:func:`~pavement_fmu.laws.modal_force`, :func:`~pavement_fmu.laws.modal_acceleration`)
+and the integrators' per-mode updates those of :mod:`vrcommon.integrators`:
+plain arithmetic that the numpy path applies to whole arrays and the fused
 kernels of :mod:`pavement_fmu.kernels` compile for one mode at a time, so
-the equations are written once. This
-module is the readable reference; ``fast_kernel`` (default) runs the same
-step through :class:`pavement_fmu.kernels.FusedModes`, one pass over the
-modes per step, tested equal to this path
+the equations are written once.
+
+:class:`Pavement` owns the model and its state: it builds the state
+(``start``, ``set_state``) and hands it whole to a stepper, which keeps it
+between resets, steps it and gives it back (``state``, ``get_state``), by
+the written contract :class:`ModeStepper`. The steppers are
+:class:`NumpyModes`, this module's numpy path and the readable reference,
+and, with ``fast_kernel`` (default), :class:`pavement_fmu.kernels.FusedModes`,
+one pass over the modes per step, tested equal to the numpy path
 (``tests/test_kernels.py::test_fused_kernel_equals_the_numpy_path_*``).
 """
+from typing import Protocol
+
 import numpy as np
 
 from vrcommon.errors import SimulationError
-from vrcommon.integrators import (ExponentialState, ZhaiState, relaxation_coefficients,
-                                  relaxation_update, rk4_affine_coefficients, rk4_affine_update,
+from vrcommon.integrators import (ZHAI_PHI, ZHAI_PSI, ExponentialState, ZhaiState,
+                                  relaxation_coefficients, relaxation_update,
+                                  rk4_affine_coefficients, rk4_affine_update,
                                   zhai_stability_limit)
 from .laws import (cubic_force, modal_acceleration, modal_coefficients, modal_force,
                    nonlinear_force, restoring_force)
@@ -67,7 +76,8 @@ def _odd_sine_cube_integral(k, length):
 
 
 class Pavement:
-    """Modal plate model and its state (Zhai for U, RK4 for X1, X2).
+    """Modal plate model and its state (Zhai for U, RK4 for X1, X2; or the
+    exponential integrator), stepped by a :class:`ModeStepper`.
 
     Parameters
     ----------
@@ -114,11 +124,9 @@ class Pavement:
         self.burgers = dict(A=A, alpha=alpha, B=B, beta=beta)
         self._relax_rate = np.array([alpha, beta])[:, None, None]
         self._relax_gain = np.array([A * alpha, B * beta])[:, None, None]
-        shape = (p.NM, p.NN)
         self.exponential = p.integrator == EXPONENTIAL
-        self._state = self._new_state(np.zeros(shape), np.zeros(shape), np.zeros(shape))
-        #: hereditary internal variables X1, X2 (N), stacked: shape (2, NM, NN)
-        self._internal = np.zeros((2,) + shape)
+        #: Zhai's psi, phi from the second step on (eq. 19)
+        self.zhai_parameters = (ZHAI_PSI, ZHAI_PHI)
         self._rk4_cache = (None, None, None)
         self._relax_cache = (None, None, None, None)
         self._shape_cache = ((None, None), (None, None))
@@ -130,28 +138,33 @@ class Pavement:
                 self.fast = kernels.FusedModes(self)
             else:
                 kernels.warn_unavailable()
+        #: what steps the modes and keeps their state (a ModeStepper): the fused
+        #: kernel or the numpy path; the plate at rest until start
+        self._modes = self.fast if self.fast is not None else NumpyModes(self)
 
-    def _new_state(self, U, V, third):
-        """The integrator's state: ZhaiState(U, U', U'') or ExponentialState(U, U', f)."""
+    def integrator_state(self, z, v, third, prev=None, steps=0, copy=True):
+        """The integrator's state of modal arrays (NM, NN): :class:`ZhaiState`
+        (U, U', U'', U''_{n-1}) or, with ``integrator = 1``,
+        :class:`ExponentialState` (U, U', f, f_{n-1}) of the modal mass,
+        damping and stiffness. ``prev`` None: none yet (as at the start);
+        ``steps`` the steps taken; ``copy`` False: over the arrays given."""
         if self.exponential:
-            return ExponentialState(U, V, third, self.modal_mass, self.modal_damping,
-                                    self.modal_stiffness)
-        return ZhaiState(U, V, third)
+            return ExponentialState(z, v, third, self.modal_mass, self.modal_damping,
+                                    self.modal_stiffness, f_prev=prev, steps=steps, copy=copy)
+        return ZhaiState(z, v, third, *self.zhai_parameters, a_prev=prev, steps=steps,
+                         copy=copy)
 
     @property
     def state(self):
         """The modal integrator state: :class:`ZhaiState` (U, U', U'') or, with
-        ``integrator = 1``, :class:`ExponentialState` (U, U', f)."""
-        if self.fast is not None:
-            return self.fast.state()
-        return self._state
+        ``integrator = 1``, :class:`ExponentialState` (U, U', f); to read (its
+        arrays may be the stepper's own: copy to keep)."""
+        return self._modes.state()[0]
 
     @property
     def internal(self):
-        """Hereditary internal variables X1, X2 (N), shape (2, NM, NN)."""
-        if self.fast is not None:
-            self.fast.sync()
-        return self._internal
+        """Hereditary internal variables X1, X2 (N), shape (2, NM, NN); to read."""
+        return self._modes.state()[1]
 
     # -- stiffness and stability ---------------------------------------------
     @property
@@ -222,10 +235,7 @@ class Pavement:
         zc = r(x) - w; vzc = r'(x) vx - dw/dt, with the partial dw/dt of the
         paper (the convective term w_x vx is left out, see docs/MODEL.md).
         """
-        if self.fast is not None:
-            w, w_rate = self.fast.contact(x, y)
-        else:
-            w, w_rate = self.deflection(x, y)
+        w, w_rate = self._modes.contact(x, y)
         r, r_rate = self.road.rigid_surface(x, vx)
         return r - w, r_rate - w_rate, w
 
@@ -272,7 +282,7 @@ class Pavement:
         """dX/dt of eq. (14) for internal variables X (2, NM, NN) and strain G."""
         return -self._relax_rate * internal - self._relax_gain * strain
 
-    def _relaxation_coefficients(self, dt):
+    def internal_exact_coefficients(self, dt):
         """(E, W0, W1), shape (2, 1, 1) each: X_{n+1} = E X_n + W0 g_n + W1 g_{n+1},
         g = -(A alpha, B beta) G, the exact step of eq. (14) with G linear
         over the step (exponential integrator; cached per dt)."""
@@ -281,7 +291,7 @@ class Pavement:
             self._relax_cache = (dt, E, -W0 * self._relax_gain, -W1 * self._relax_gain)
         return self._relax_cache[1:]
 
-    def _rk4_coefficients(self, dt):
+    def internal_rk4_coefficients(self, dt):
         """(keep, gain), shape (2, 1, 1) each: X_{n+1} = keep X_n + gain G(U_n), the
         RK4 step of eq. (14) with U held at U_n in closed form (cached per dt)."""
         if self._rk4_cache[0] != dt:
@@ -305,54 +315,139 @@ class Pavement:
         internal = np.zeros((2,) + shape)
         third = (self.explicit_force(U, internal, load) if self.exponential
                  else self.acceleration(U, V, internal, load))
-        self._internal = internal
-        self._state = self._new_state(U, V, third)
-        if self.fast is not None:
-            self.fast.reset()
+        self._modes.reset(self.integrator_state(U, V, third).get_state(), internal)
 
     def predict(self, dt):
         """Advance X1, X2 by RK4 with U held at U_n, then U, U' by Zhai (s);
         exponential integrator: U, U' exactly, then X1, X2 exactly with the
         strain linear over the step."""
-        if self.fast is not None:
-            self.fast.predict(dt)
-            return
-        if self.exponential:
-            # U exactly with the explicit force through f_n, f_{n-1}; then X
-            # exactly with the strain linear between U_n and U_{n+1}
-            strain = self.hereditary_strain(self._state.z) if self.params.viscoelastic else None
-            self._state.predict(dt)
-            if strain is not None:
-                self._internal = relaxation_update(self._internal,
-                                                   *self._relaxation_coefficients(dt), strain,
-                                                   self.hereditary_strain(self._state.z))
-            return
-        if self.params.viscoelastic:
-            # RK4 of eq. (14) with U frozen at U_n is affine in X: closed form
-            self._internal = rk4_affine_update(self._internal, *self._rk4_coefficients(dt),
-                                               self.hereditary_strain(self._state.z))
-        self._state.predict(dt)
+        self._modes.predict(dt)
 
     def accept(self, force, x, y):
         """Finish a step with the tire forces (N) at (x, y) (m) at its end."""
-        if self.fast is not None:
-            self.fast.accept(force, x, y)
-            return
-        load = self.modal_load(force, x, y)
-        U = self._state.z
-        if self.exponential:
-            self._state.accept(self.explicit_force(U, self._internal, load))
-        else:
-            self._state.accept(self.acceleration(U, self._state.v, self._internal, load))
+        self._modes.accept(force, x, y)
 
     def get_state(self):
-        state = self.state
+        state, internal = self._modes.state()
         key = "exponential" if self.exponential else "zhai"
-        return {key: state.get_state(), "internal": self.internal.copy()}
+        return {key: state.get_state(), "internal": internal.copy()}
 
     def set_state(self, state):
         key = "exponential" if self.exponential else "zhai"
-        self._state.set_state(state[key])
-        self._internal = np.array(state["internal"], dtype=float)
-        if self.fast is not None:
-            self.fast.reset()
+        self._modes.reset(state[key], state["internal"])
+
+
+# -- how the modes are stepped ---------------------------------------------------------------
+class ModeStepper(Protocol):
+    """What steps a :class:`Pavement`'s modes and keeps their state: the
+    written contract between the Pavement and its two steppers,
+    :class:`NumpyModes` (the numpy path, the readable reference) and
+    :class:`pavement_fmu.kernels.FusedModes` (``fast_kernel``, one pass over
+    the modes per step).
+
+    **What a stepper gets.** The Pavement, at construction, to read: its
+    parameters and coefficients (``params``, ``exponential``,
+    ``modal_mass``, ``inverse_mass``, ``modal_damping``, ``modal_stiffness``,
+    ``modal_stiffness2``, ``modal_stiffness3``, ``hereditary_coef``,
+    ``row_factors``, ``col_factors``, ``coefficient_constants``,
+    ``zhai_parameters``) and its methods that evaluate the equations on
+    arrays (``mode_shapes``, ``modal_load``, ``deflection``,
+    ``acceleration``, ``explicit_force``, ``hereditary_strain``,
+    ``internal_rk4_coefficients``, ``internal_exact_coefficients``,
+    ``integrator_state``). A stepper writes nothing of the Pavement's. The
+    state comes whole, by :meth:`reset`.
+
+    **What it keeps.** The modal state between two resets, in any layout:
+    the integrator state (U, U', U'' or f, their values a step earlier, the
+    steps taken) and the hereditary variables X1, X2. A new stepper holds the
+    plate at rest (every value 0, no step taken).
+
+    **Call order.** A step is ``predict(dt)``, ``contact(x, y)`` at t_{n+1}
+    (any number of times), ``accept(force, x, y)``; a stepper may do the
+    work of one call in a later one (FusedModes does the predict in the
+    contact and the accept in the next pass). predict twice without an
+    accept raises SimulationError; accept without a predict recomputes
+    U''_n (f_n) at the same state and shifts the history, as the numpy path
+    does. ``state()`` and ``reset()`` may come at any point.
+    """
+
+    def reset(self, saved, internal):
+        """Take the state whole (Pavement.start, set_state): ``saved`` the
+        integrator state's arrays and step count as ``ZhaiState.get_state()``
+        (z, v, a, a_prev, steps) or ``ExponentialState.get_state()`` (z, v,
+        f, f_prev, steps) give them, ``internal`` X1, X2 (N), (2, NM, NN);
+        copied. Nothing is pending after it."""
+
+    def predict(self, dt):
+        """Advance U, U', X1, X2 from t_n to t_{n+1} = t_n + dt (s)."""
+
+    def contact(self, x, y):
+        """(w, dw/dt) at the points (x_i, y_i) (m): the deflection (m, down
+        positive) and its rate (m/s) from the predicted state."""
+
+    def accept(self, force, x, y):
+        """Finish the step with the tire forces (N) at (x, y) (m) at t_{n+1}:
+        U''_{n+1} (f_{n+1}) from eq. (15) at the predicted state; the steps
+        taken count one more."""
+
+    def state(self):
+        """(integrator state, X1 and X2): the state as the numpy path has it
+        at this point of the step, to read (its arrays may be the stepper's
+        own). Between a contact and its accept (mid-step) a stepper need not
+        keep U''_{n-1} (f_{n-1}): NaN then."""
+
+
+class NumpyModes:
+    """The numpy path (a :class:`ModeStepper`): the modes stepped by whole-array
+    operations on the Pavement's laws, each step in the three calls, the
+    readable reference of the fused kernel.
+
+    Parameters
+    ----------
+    pavement : Pavement
+    """
+
+    def __init__(self, pavement):
+        self.pav = pavement
+        shape = (pavement.params.NM, pavement.params.NN)
+        # one integrator state for the stepper's life: reset restores into it
+        # and it keeps the exponential propagator cached per dt
+        self._state = pavement.integrator_state(np.zeros(shape), np.zeros(shape),
+                                                np.zeros(shape))
+        self._internal = np.zeros((2,) + shape)
+
+    def reset(self, saved, internal):
+        self._state.set_state(saved)
+        self._internal = np.array(internal, dtype=float)
+
+    def predict(self, dt):
+        pav, st = self.pav, self._state
+        if pav.exponential:
+            # U exactly with the explicit force through f_n, f_{n-1}; then X
+            # exactly with the strain linear between U_n and U_{n+1}
+            strain = pav.hereditary_strain(st.z) if pav.params.viscoelastic else None
+            st.predict(dt)
+            if strain is not None:
+                self._internal = relaxation_update(self._internal,
+                                                   *pav.internal_exact_coefficients(dt),
+                                                   strain, pav.hereditary_strain(st.z))
+            return
+        if pav.params.viscoelastic:
+            # RK4 of eq. (14) with U frozen at U_n is affine in X: closed form
+            self._internal = rk4_affine_update(self._internal, *pav.internal_rk4_coefficients(dt),
+                                               pav.hereditary_strain(st.z))
+        st.predict(dt)
+
+    def contact(self, x, y):
+        return self.pav.deflection(x, y, self._state.z, self._state.v)
+
+    def accept(self, force, x, y):
+        pav, st = self.pav, self._state
+        load = pav.modal_load(force, x, y)
+        if pav.exponential:
+            st.accept(pav.explicit_force(st.z, self._internal, load))
+        else:
+            st.accept(pav.acceleration(st.z, st.v, self._internal, load))
+
+    def state(self):
+        return self._state, self._internal

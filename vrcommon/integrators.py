@@ -42,19 +42,25 @@ class ZhaiState:
         acceleration from the equations of motion).
     psi, phi : float
         Zhai's parameters used from the second step on (1/2 in the paper).
-
-    ``steps`` counts the steps taken; the first uses psi = phi = 0, i.e. a
-    Taylor step, because there is no a_{n-1} yet.
+    a_prev : array_like, optional
+        The acceleration a step earlier (default 0: none yet).
+    steps : int
+        The steps taken (default 0); the first uses psi = phi = 0, i.e. a
+        Taylor step, because there is no a_{n-1} yet.
+    copy : bool
+        False: keep the given float arrays (views of a larger store) rather
+        than copies.
     """
 
-    def __init__(self, z, v, a, psi=ZHAI_PSI, phi=ZHAI_PHI):
-        self.z = np.array(z, dtype=float)
-        self.v = np.array(v, dtype=float)
-        self.a = np.array(a, dtype=float)
-        self.a_prev = np.zeros_like(self.a)
+    def __init__(self, z, v, a, psi=ZHAI_PSI, phi=ZHAI_PHI, a_prev=None, steps=0, copy=True):
+        take = np.array if copy else np.asarray
+        self.z = take(z, dtype=float)
+        self.v = take(v, dtype=float)
+        self.a = take(a, dtype=float)
+        self.a_prev = np.zeros_like(self.a) if a_prev is None else take(a_prev, dtype=float)
         self.psi = float(psi)
         self.phi = float(phi)
-        self.steps = 0
+        self.steps = int(steps)
 
     def predict(self, dt):
         """Advance z and v by ``dt`` (s) with eq. (19); a is left for accept()."""
@@ -367,17 +373,25 @@ class ExponentialState:
     Parameters
     ----------
     z, v, f : array_like, same shape; mass, damping : float; stiffness : array_like
+    f_prev : array_like, optional
+        The force a step earlier (default f: none yet).
+    steps : int
+        The steps taken (default 0; the first holds the force).
+    copy : bool
+        False: keep the given float arrays (views of a larger store) rather
+        than copies.
     """
 
-    def __init__(self, z, v, f, mass, damping, stiffness):
-        self.z = np.array(z, dtype=float)
-        self.v = np.array(v, dtype=float)
-        self.f = np.array(f, dtype=float)
-        self.f_prev = self.f.copy()
+    def __init__(self, z, v, f, mass, damping, stiffness, f_prev=None, steps=0, copy=True):
+        take = np.array if copy else np.asarray
+        self.z = take(z, dtype=float)
+        self.v = take(v, dtype=float)
+        self.f = take(f, dtype=float)
+        self.f_prev = self.f.copy() if f_prev is None else take(f_prev, dtype=float)
         self.mass = mass
         self.damping = damping
         self.stiffness = stiffness
-        self.steps = 0
+        self.steps = int(steps)
         self._cache = (None, None)
 
     def propagator(self, dt):
