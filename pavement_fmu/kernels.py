@@ -31,8 +31,9 @@ light pass (:meth:`FusedModes.sync`) and then sees views of Y.
 
 **One loop nest.** Every pass is :func:`_build_pass`'s loop over blocks of
 rows, rows and modes, with the contact's partial sums per block. What it
-does to a mode is chosen by constants of its closure: the integrator
-(:func:`_zhai_mode`, :func:`_exponential_mode`) and what the pass does
+does to a mode is chosen by constants of its closure: the integrator (its
+accept, :func:`_zhai_accept` or :func:`_exponential_accept`, and its step,
+:func:`_zhai_step` or :func:`_exponential_step`) and what the pass does
 (PENDING: complete the pending accept, then step; COMPLETED: step from the
 slot S; ACCEPT: only complete the pending accept, for :meth:`FusedModes.sync`).
 Each of the six variants compiles with its own branch only.
@@ -151,7 +152,7 @@ SLOTS = 6
 #: (PENDING); step from U''_n (f_n) in the slot S (COMPLETED: the accept was
 #: completed apart); only complete the pending accept into S (ACCEPT)
 PENDING, COMPLETED, ACCEPT = range(3)
-#: length of a pass's array of step scalars (see _zhai_mode, _exponential_mode)
+#: length of a pass's array of step scalars (see _zhai_step, _exponential_step)
 STEP_SCALARS = 11
 
 if numba is not None:
@@ -178,61 +179,54 @@ if numba is not None:
         return (c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7], c[8], c[9], c[10])
 
     # -- the per-mode updates: y = Y[m], n the column, k = modal_coefficients of
-    # the mode, load its R_n, s the step scalars; ``what`` is a constant of the
-    # calling pass, so once LLVM has inlined the call only its branch is left
-    # (numba's own inlining, inline="always", lost the vectorization: 144
-    # against 44-61 M mode-steps/s, Zhai pass at 1e5 modes, one thread)
+    # the mode (K1, K2, K3, A1, A2, A3), s the step scalars. An accept gives
+    # U''_n (f_n) from the mode's state at t_n and its load R_n; a step
+    # advances the mode from it.
     @numba.njit
-    def _zhai_mode(what, y, p, n, k, load, s):
-        """Zhai: the pending accept U''_n = (R_n + S_n) / M, S_n the restoring
-        force of the mode's state U, U', X1, X2 at t_n (eq. 15); then X by RK4
-        with U held at U_n (eq. 20) and U, U' by eq. (19), U''_n into H.
-        s = (C, 1/M, dt, cz, cz_prev, cv, cv_prev, keep1, gain1, keep2, gain2)
-        (zhai_weights, Pavement.internal_rk4_coefficients); p unused."""
-        K1, K2, K3, A1, A2, A3 = k
-        u, v, x1, x2 = y[U_, n], y[V_, n], y[X1_, n], y[X2_, n]
-        if what == COMPLETED:
-            a = y[S_, n]
-        else:
-            a = _acceleration(load, _restoring(u, v, x1 + x2, s[0], K1, K2, K3), s[1])
-        if what == ACCEPT:
-            y[S_, n] = a
-        else:
-            g = _cubic(u, A1, A2, A3)
-            y[U_, n], y[V_, n] = _zhai_update(u, v, a, y[H_, n], s[2], s[3], s[4], s[5], s[6])
-            y[H_, n] = a
-            y[X1_, n] = _rk4_affine_update(x1, s[7], s[8], g)
-            y[X2_, n] = _rk4_affine_update(x2, s[9], s[10], g)
+    def _zhai_accept(y, n, k, load, s):
+        """U''_n = (R_n + S_n) / M, S_n the restoring force of U, U', X1, X2
+        (eq. 15); s[0] = C, s[1] = 1/M."""
+        return _acceleration(load, _restoring(y[U_, n], y[V_, n], y[X1_, n] + y[X2_, n], s[0],
+                                              k[0], k[1], k[2]), s[1])
 
     @numba.njit
-    def _exponential_mode(what, y, p, n, k, load, s):
-        """Exponential (ETD2): the pending accept f_n = R_n + the nonlinear
-        force of the mode's state U, X1, X2 at t_n; then U, U' exactly through
-        f_n, f_{n-1} (slot H) and X exactly with the strain linear between
-        U_n and U_{n+1}, f_n into H. p = P[m]: the propagator's rows 0, 1, 2,
-        3, 7 (4, 5, 6 from 0, 1: propagator_velocity_row); s = (hold, E1, W01,
-        W11, E2, W02, W12, 1/M, C/M, -, -), hold = 0 on the first step, else
-        1 (Pavement.internal_exact_coefficients)."""
-        K1, K2, K3, A1, A2, A3 = k
-        u, x1, x2 = y[U_, n], y[X1_, n], y[X2_, n]
-        if what == COMPLETED:
-            f = y[S_, n]
-        else:
-            f = _modal_force(load, _nonlinear(u, x1 + x2, K2, K3))
-        if what == ACCEPT:
-            y[S_, n] = f
-        else:
-            p0, p1 = p[0, n], p[1, n]
-            p4, p5, p6 = _velocity_row(p0, p1, K1, s[7], s[8])
-            u1, v1 = _exponential_update(u, y[V_, n], f, y[H_, n], s[0], p0, p1, p[2, n],
-                                         p[3, n], p4, p5, p6, p[4, n])
-            g0 = _cubic(u, A1, A2, A3)
-            g1 = _cubic(u1, A1, A2, A3)
-            y[U_, n] = u1
-            y[V_, n] = v1
-            y[H_, n] = f
-            y[X1_, n] = _relaxation_update(x1, s[1], s[2], s[3], g0, g1)
-            y[X2_, n] = _relaxation_update(x2, s[4], s[5], s[6], g0, g1)
+    def _zhai_step(y, p, n, a, k, s):
+        """Zhai from U''_n = a: X by RK4 with U held at U_n (eq. 20), U, U' by
+        eq. (19), a into H. s = (C, 1/M, dt, cz, cz_prev, cv, cv_prev, keep1,
+        gain1, keep2, gain2) (zhai_weights, Pavement.internal_rk4_coefficients);
+        p unused."""
+        u = y[U_, n]
+        g = _cubic(u, k[3], k[4], k[5])
+        y[U_, n], y[V_, n] = _zhai_update(u, y[V_, n], a, y[H_, n], s[2], s[3], s[4], s[5], s[6])
+        y[H_, n] = a
+        y[X1_, n] = _rk4_affine_update(y[X1_, n], s[7], s[8], g)
+        y[X2_, n] = _rk4_affine_update(y[X2_, n], s[9], s[10], g)
+
+    @numba.njit
+    def _exponential_accept(y, n, k, load, s):
+        """f_n = R_n + the nonlinear force of U, X1, X2; s unused."""
+        return _modal_force(load, _nonlinear(y[U_, n], y[X1_, n] + y[X2_, n], k[1], k[2]))
+
+    @numba.njit
+    def _exponential_step(y, p, n, f, k, s):
+        """ETD2 from f_n = f: U, U' exactly through f_n, f_{n-1} (slot H), X
+        exactly with the strain linear between U_n and U_{n+1}, f into H.
+        p = P[m]: the propagator's rows 0, 1, 2, 3, 7 (4, 5, 6 from 0, 1:
+        propagator_velocity_row); s = (hold, E1, W01, W11, E2, W02, W12, 1/M,
+        C/M, -, -), hold = 0 on the first step, else 1
+        (Pavement.internal_exact_coefficients)."""
+        u = y[U_, n]
+        p0, p1 = p[0, n], p[1, n]
+        p4, p5, p6 = _velocity_row(p0, p1, k[0], s[7], s[8])
+        u1, v1 = _exponential_update(u, y[V_, n], f, y[H_, n], s[0], p0, p1, p[2, n], p[3, n],
+                                     p4, p5, p6, p[4, n])
+        g0 = _cubic(u, k[3], k[4], k[5])
+        g1 = _cubic(u1, k[3], k[4], k[5])
+        y[U_, n] = u1
+        y[V_, n] = v1
+        y[H_, n] = f
+        y[X1_, n] = _relaxation_update(y[X1_, n], s[1], s[2], s[3], g0, g1)
+        y[X2_, n] = _relaxation_update(y[X2_, n], s[4], s[5], s[6], g0, g1)
 
     @numba.njit
     def _add_contact(acc, Y, sx, first, nx, m0, count):
@@ -282,7 +276,11 @@ def _build_pass(fingerprint, parallel, exponential, what):
     per-mode update chosen by constants of the closure (part of numba's cache
     key), so each variant compiles without the branches of the others (a
     branch in the loop, even on a loop constant, kept LLVM from vectorizing:
-    228 against 264 M mode-steps/s).
+    228 against 264 M mode-steps/s). The update functions are plain njit
+    functions that LLVM inlines; numba's own inlining (inline="always") lost
+    the vectorization (44-61 against 144 M/s, Zhai pass at 1e5 modes, one
+    thread), and the closure cannot hold the functions themselves: a
+    dispatcher in a closure defeats numba's cache.
     """
     prange = numba.prange
 
@@ -300,7 +298,8 @@ def _build_pass(fingerprint, parallel, exponential, what):
         (0:4) and its rate (4:8) at the tires into out, from the updated U,
         U' (shapes sxc, syc; nx distinct abscissae, tires first[k], tire s
         at tire_x[s]; nx = 0: none), summed per block into T (nblocks, 8, NN)
-        and the blocks added in order.
+        and the blocks added in order; the ACCEPT pass has none (out is left
+        as it is).
         """
         _key = len(fingerprint) + int(parallel) + int(exponential) + what    # noqa: F841
         NM, _, NN = Y.shape
@@ -319,13 +318,23 @@ def _build_pass(fingerprint, parallel, exponential, what):
                     y, p = Y[m], P[m]
                     for n in range(NN):
                         k = _coefficients(a2, colf[0, n], s3x, colf[1, n], c)
-                        load = _load(f0, f1, f2, f3, sy, n)
-                        if exponential:
-                            _exponential_mode(what, y, p, n, k, load, s)
+                        # U''_n (f_n): the pending accept, or completed apart
+                        if what == COMPLETED:
+                            third = y[S_, n]
+                        elif exponential:
+                            third = _exponential_accept(y, n, k, _load(f0, f1, f2, f3, sy, n), s)
                         else:
-                            _zhai_mode(what, y, p, n, k, load, s)
-                _add_contact(acc, Y, sxc, first, nx, m0, count)
-        _reduce(T, syc, tire_x, nx, out)
+                            third = _zhai_accept(y, n, k, _load(f0, f1, f2, f3, sy, n), s)
+                        if what == ACCEPT:
+                            y[S_, n] = third
+                        elif exponential:
+                            _exponential_step(y, p, n, third, k, s)
+                        else:
+                            _zhai_step(y, p, n, third, k, s)
+                if what != ACCEPT:
+                    _add_contact(acc, Y, sxc, first, nx, m0, count)
+        if what != ACCEPT:
+            _reduce(T, syc, tire_x, nx, out)
 
     return mode_pass
 
