@@ -63,8 +63,9 @@ class PavementParams:
     road_independent_tracks: bool = spec(True, "", "the two wheel tracks (tires 1-2, 3-4) "
                                          "have independent phases (false: the same profile); "
                                          "road = 1", kind=bool)
-    NM: int = spec(1823, "", "number of sine modes along x", low=1, kind=int)
-    NN: int = spec(73, "", "number of sine modes along y", low=1, kind=int)
+    NM: int = spec(729, "", "number of sine modes along x (with the static tail, c = 2 of "
+                   "docs/MODEL.md section 7: MZr within 0.1 % of converged)", low=1, kind=int)
+    NN: int = spec(29, "", "number of sine modes along y", low=1, kind=int)
     static_tail: bool = spec(True, "", "add the truncated modes' quasi-static response at the "
                              "tires (the static tail, docs/MODEL.md section 10): the exact static "
                              "flexibility less the retained modes', with the asphalt's relaxation "

@@ -136,7 +136,7 @@ def test_without_the_tail_the_solver_is_bit_identical_to_before(case):
     overrides = {"zhai_fused": [], "exponential_numpy": ["integrator=1", "dt=1e-3",
                                                          "fast_kernel=false"]}[case]
     rows, _ = run_reference(load_config(overrides=["NM=40", "NN=5", "duration=0.12",
-                                                   "preroll=0.5", "run_in=0.05",
+                                                   "preroll=0.5", "run_in=0.05", "dt=1.25e-4",
                                                    "static_tail=false"] + overrides))
     before = np.load(DATA / "before_tail.npz")
     for column in rows.dtype.names:

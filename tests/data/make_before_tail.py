@@ -13,7 +13,7 @@ import numpy as np
 from master.config import load_config
 from master.reference import run_reference
 
-COMMON = ["NM=40", "NN=5", "duration=0.12", "preroll=0.5", "run_in=0.05"]
+COMMON = ["NM=40", "NN=5", "duration=0.12", "preroll=0.5", "run_in=0.05", "dt=1.25e-4"]
 CASES = {"zhai_fused": COMMON,
          "exponential_numpy": COMMON + ["integrator=1", "dt=1e-3", "fast_kernel=false"]}
 
