@@ -71,6 +71,20 @@ def _add_cosim_args(p):
     _add_fmu_dir(p)
 
 
+def _add_adaptive_args(p):
+    from .cosim.adaptive import ESTIMATORS
+    p.add_argument("--adaptive", type=float, metavar="TOL",
+                   help="choose H at every step from a local error estimate kept below TOL "
+                        "(relative; --step is then the first H)")
+    p.add_argument("--estimator", choices=ESTIMATORS,
+                   help="with --adaptive: step doubling with rollback (richardson, default) "
+                        "or the power-bond energy residual (energy, no rollback)")
+    p.add_argument("--step-min", type=float, metavar="H",
+                   help="with --adaptive: smallest H (s), a multiple of dt (default dt)")
+    p.add_argument("--step-max", type=float, metavar="H",
+                   help="with --adaptive: largest H (s), a multiple of dt (default 16 dt)")
+
+
 def _config(args, given=("duration", "dt"), defaults=None):
     """The Config of a command's --config and --set, with the options named
     in ``given`` (--duration, --dt) applied when given, and ``defaults``
@@ -185,6 +199,21 @@ def _cosim_options(args):
     return options
 
 
+def _adaptive_options(args):
+    """run_cosim's adaptive, estimator, step_min, step_max from --adaptive
+    TOL, --estimator, --step-min, --step-max (the last three need the first)."""
+    if args.adaptive is None:
+        given = [f"--{name.replace('_', '-')}" for name in ("estimator", "step_min", "step_max")
+                 if getattr(args, name) is not None]
+        if given:
+            raise ParameterError(f"{given[0]} needs --adaptive TOL (the error-controlled step)")
+        return {}
+    options = dict(adaptive=args.adaptive, step_min=args.step_min, step_max=args.step_max)
+    if args.estimator is not None:
+        options["estimator"] = args.estimator
+    return options
+
+
 def cmd_run(args):
     from .cosim.run import run_cosim
     config = _config(args)
@@ -192,10 +221,16 @@ def cmd_run(args):
         args.out, lambda sink: run_cosim(config, args.algorithm, args.step, args.extrapolation,
                                      fmu_dir=args.fmu_dir, sink=sink,
                                      progress=_progress(config, "co-simulation"),
-                                     **_cosim_options(args)),
+                                     **_adaptive_options(args), **_cosim_options(args)),
         "cosim-partial.csv")
-    _report(args, summary, f"co-simulation ({summary['algorithm']}, H = "
-                           f"{summary['step']:g} s)")
+    if summary["adaptive"] is None:
+        how = f"H = {summary['step']:g} s"
+    else:
+        how = (f"adaptive {summary['estimator']}, TOL {summary['adaptive']:g}: "
+               f"{summary['steps']} steps, {summary['rejected_steps']} rejected, H "
+               f"{summary['H_min']:g}..{summary['H_max']:g} s, estimate "
+               f"{summary['error_estimate']:.2g}")
+    _report(args, summary, f"co-simulation ({summary['algorithm']}, {how})")
     return _report_unwritten_rows(write_failure) if write_failure else 0
 
 
@@ -400,6 +435,7 @@ def build_parser():
     p.add_argument("--order", metavar="A,B", help="Gauss-Seidel order, e.g. pavement,vehicle")
     p.add_argument("--tolerance", type=float, help="iterative: relative tolerance (1e-10)")
     p.add_argument("--max-iterations", type=int, help="iterative: iteration cap (20)")
+    _add_adaptive_args(p)
 
     p = sub.add_parser("compare", help="reference and co-simulation side by side")
     _add_run_args(p, dt=False, out=("DIR", "write reference.csv, cosim.csv and compare.png "

@@ -34,6 +34,26 @@ CONNECTIONS = tuple([Connection("vehicle", n, "pavement", n) for n in VEHICLE_TO
                     + [Connection("pavement", n, "vehicle", n) for n in PAVEMENT_TO_VEHICLE])
 
 
+@dataclass(frozen=True)
+class PowerBond:
+    """A force and a velocity exchanged in opposite directions (a power
+    bond): ``force`` is an output of ``force_source`` and an input of
+    ``velocity_source``, ``velocity`` the other way round. The power it
+    carries from ``force_source`` to the other side is ``sign * force *
+    velocity`` (W)."""
+    force_source: str
+    force: str
+    velocity_source: str
+    velocity: str
+    sign: float = 1.0
+
+
+#: one bond per tire: the tire force Ft_i (N, down on the pavement) against
+#: the surface rate vzc_i (m/s, up); the vehicle delivers -Ft_i * vzc_i (W)
+#: to the pavement
+BONDS = tuple(PowerBond("vehicle", f"Ft{i}", "pavement", f"vzc{i}", sign=-1.0) for i in TIRES)
+
+
 def start_forces_converged(new, old):
     """True when two successive start-up tire forces (N) agree."""
     new, old = np.asarray(new), np.asarray(old)

@@ -128,8 +128,27 @@ def test_extrapolation_is_exact_for_polynomials_of_its_order(order):
     poly = np.polynomial.Polynomial(np.arange(1.0, order + 2))
     ex = Extrapolator(order)
     for t in range(order + 1):
-        ex.push([poly(t)])
-    assert ex.predict()[0] == pytest.approx(poly(order + 1))
+        ex.push([poly(t)], t)
+    assert ex.predict(order + 1)[0] == pytest.approx(poly(order + 1))
+
+
+@pytest.mark.parametrize("order", sorted(EXTRAPOLATION_WEIGHTS))
+def test_extrapolation_on_unequal_steps_is_exact_for_polynomials_of_its_order(order):
+    # Lagrange on the actual communication times: exact for a polynomial of
+    # the extrapolation's order whatever the spacing (times 0, 3, 4 and 6)
+    poly = np.polynomial.Polynomial(np.arange(1.0, order + 2))
+    times = [0.0, 3.0, 4.0][:order + 1]
+    ex = Extrapolator(order)
+    for t in times:
+        ex.push([poly(t)], t)
+    assert ex.predict(6.0)[0] == pytest.approx(poly(6.0), rel=1e-14)
+
+
+def test_uniform_integer_abscissae_give_the_uniform_weights_exactly():
+    from master.cosim.algorithms import lagrange_weights
+    for order, weights in EXTRAPOLATION_WEIGHTS.items():
+        # newest first, as the history is kept; any offset of the step index
+        assert lagrange_weights([7 - k for k in range(order + 1)], 8) == list(weights)
 
 
 def test_bad_algorithm_options():

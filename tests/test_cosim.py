@@ -1,6 +1,8 @@
 """Coupling verification: the fmpy co-simulation of the two FMUs against the
 monolithic reference solver (the FMUs integrate with the reference's dt, so
 what differs is the coupling alone)."""
+import json
+
 import numpy as np
 import pytest
 
@@ -60,3 +62,67 @@ def test_iteration_cap_reports_and_keeps_the_rows(fmu_dir):
         run_cosim(cfg, "iterative", step=4 * cfg.simulation.dt, fmu_dir=fmu_dir,
                   max_iterations=1, tolerance=1e-14)
     assert len(info.value.rows) == 1          # the initial point was recorded
+
+
+ADAPTIVE = ["NM=20", "NN=3", "preroll=1", "duration=0.2", "run_in=0"]
+
+
+@pytest.fixture(scope="module")
+def small_reference():
+    return run_reference(load_config(overrides=ADAPTIVE))
+
+
+@pytest.mark.parametrize("estimator", ["richardson", "energy"])
+def test_adaptive_run_meets_its_tolerance_against_the_reference(fmu_dir, small_reference,
+                                                                estimator):
+    """Jacobi, linear extrapolation, TOL 1e-4 (measured on this pavement: the
+    worst of ab, w1, Ft1 1.7e-4 (Richardson) and 1.8e-3 (energy, no
+    rollback); MA1 and MZr 3e-5..4e-4) against the monolithic reference."""
+    from master.cosim.verify import coupling_errors
+    cfg = load_config(overrides=ADAPTIVE)
+    ref_rows, ref = small_reference
+    rows, summary = run_cosim(cfg, "jacobi", extrapolation=1, fmu_dir=fmu_dir, adaptive=1e-4,
+                              estimator=estimator)
+    dt = cfg.simulation.dt
+    widths = np.diff(rows["time"]) / dt
+    assert np.allclose(widths, np.round(widths), rtol=0, atol=1e-9) and widths.min() >= 1 - 1e-9
+    assert summary["steps"] == len(rows) - 1 < round(0.2 / dt)       # it did take longer steps
+    assert summary["H_max"] > dt and summary["H_max"] <= 16 * dt + 1e-15
+    errors = coupling_errors(rows, ref_rows)
+    assert max(errors.values()) < (1e-3 if estimator == "richardson" else 1e-2), errors
+    for name in ("MA1", "MZr"):
+        assert abs(summary[name] - ref[name]) / ref[name] < 1e-3, name
+    assert 0 < summary["energy_residual_J"] < 1e-3 * summary["energy_exchanged_J"]
+
+
+def test_interface_energy_of_an_iterated_run_agrees_to_round_off(fmu_dir):
+    """Iterated to 1e-13 at H = dt, each FMU's inputs equal the other's
+    outputs at every communication point: the two sides' energies agree to
+    round-off; at H = 4 dt by Jacobi they do not (the test can fail)."""
+    cfg = load_config(overrides=ADAPTIVE[:-2] + ["duration=0.05", "run_in=0"])
+    _, iterated = run_cosim(cfg, "iterative", fmu_dir=fmu_dir, tolerance=1e-13)
+    _, jacobi = run_cosim(cfg, "jacobi", step=4 * cfg.simulation.dt, fmu_dir=fmu_dir)
+    assert iterated["energy_exchanged_J"] > 0
+    assert iterated["energy_residual_ratio"] < 1e-10, iterated["energy_residual_ratio"]
+    assert jacobi["energy_residual_ratio"] > 1e-6, jacobi["energy_residual_ratio"]
+    assert len(iterated["energy_vehicle_J"]) == len(iterated["energy_pavement_J"]) == 4
+
+
+def test_adaptive_run_from_the_command_line(fmu_dir, capsys):
+    from master.cli import main
+    small = [f"--set={s}" for s in ADAPTIVE[:-2]] + ["--duration", "0.05", "--set", "run_in=0",
+                                                      "--fmu-dir", str(fmu_dir)]
+    assert main(["run", *small, "--adaptive", "1e-3", "--extrapolation", "1",
+                 "--estimator", "energy", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    for key in ("MA1", "MZr", "wall_s", "steps", "rejected_steps", "H_min", "H_max",
+                "error_estimate", "energy_residual_J", "energy_residual_ratio"):
+        assert key in summary, key
+    assert summary["estimator"] == "energy" and summary["rejected_steps"] == 0
+    for args, name in ((["--adaptive", "0"], "tolerance"), (["--adaptive", "1e-3",
+                       "--step-min", "3e-4"], "step_min"), (["--step-max", "1e-3"], "--adaptive"),
+                       (["--adaptive", "1e-3", "--step-min", "1e-3", "--step-max", "5e-4"],
+                        "step_min")):
+        assert main(["run", *small, *args]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and name in err[0], err

@@ -4,7 +4,11 @@ do_step and state; observers are apart).
 
 Call order: ``initialize()`` once, after every slave has left initialization
 mode; then ``do_step(n)`` advances the system from t_n = n H to t_{n+1}.
-Every ``do_step`` returns a :class:`StepReport`.
+Every ``do_step`` returns a :class:`StepReport`. ``advance(t, h, at)`` is
+the same macro step from any time t over any step h (s), ``at`` naming its
+end on the extrapolation's abscissa: ``do_step(n)`` is ``advance(n H, H,
+n + 1)``; master/cosim/adaptive.py drives ``advance`` with a step of its
+choosing.
 
 Input semantics of this project's FMUs (README, "Step semantics"): an input
 set before ``doStep(t, H)`` is the value at the end of the step, t + H. So
@@ -20,9 +24,28 @@ import numpy as np
 
 from vrcommon.errors import ParameterError, SimulationError
 
-#: extrapolation to t_{n+1} from y_n, y_{n-1}, y_{n-2} (uniform step): the
-#: Lagrange polynomial of that order through the newest points
+#: extrapolation to t_{n+1} from y_n, y_{n-1}, y_{n-2} on a uniform step:
+#: the Lagrange polynomial of that order through the newest points (what
+#: :func:`lagrange_weights` gives for equally spaced abscissae)
 EXTRAPOLATION_WEIGHTS = {0: (1.0,), 1: (2.0, -1.0), 2: (3.0, -3.0, 1.0)}
+
+
+def lagrange_weights(abscissae, at):
+    """Weights w_j of the Lagrange polynomial through the points x_j
+    (``abscissae``, distinct, any unit) evaluated at ``at``:
+    p(at) = sum_j w_j y_j, w_j = prod_{k != j} (at - x_k) / (x_j - x_k).
+
+    On integer abscissae (step indices, or times counted in internal steps)
+    equally spaced points give EXTRAPOLATION_WEIGHTS exactly.
+    """
+    weights = []
+    for j, xj in enumerate(abscissae):
+        w = 1.0
+        for k, xk in enumerate(abscissae):
+            if k != j:
+                w *= (at - xk) / (xj - xk)
+        weights.append(w)
+    return weights
 
 
 class OutputValues(Mapping):
@@ -57,34 +80,44 @@ EXPLICIT_STEP = StepReport()
 
 
 class Extrapolator:
-    """History of a vector of exchanged values at communication points."""
+    """History of a vector of exchanged values at communication points, each
+    with its abscissa (the communication time in any unit: a step index, a
+    count of internal steps; integers keep uniform weights exact).
+
+    ``predict(at)`` is the Lagrange polynomial through the newest
+    ``order + 1`` points, on the points' own (not necessarily equally
+    spaced) abscissae, evaluated at ``at``.
+    """
 
     def __init__(self, order):
         if order not in EXTRAPOLATION_WEIGHTS:
             raise ParameterError(f"extrapolation order {order!r} is out of range: must be 0, 1 or 2")
         self.order = order
         self.history = []
+        self.abscissae = []
 
-    def push(self, values):
+    def push(self, values, at):
         self.history = [np.array(values, dtype=float)] + self.history[:self.order]
+        self.abscissae = [at] + self.abscissae[:self.order]
 
-    def predict(self):
-        """Estimate at the next communication point; lower order while the
-        history is short."""
+    def predict(self, at):
+        """Estimate at abscissa ``at``; lower order while the history is short."""
         order = min(self.order, len(self.history) - 1)
         if order == 0:
             return self.history[0]
-        weights = EXTRAPOLATION_WEIGHTS[order]
+        weights = lagrange_weights(self.abscissae[:order + 1], at)
         estimate = weights[0] * self.history[0]
         for w, y in zip(weights[1:], self.history[1:]):
             estimate += w * y
         return estimate
 
     def get_state(self):
-        return [h.copy() for h in self.history]
+        return [h.copy() for h in self.history], list(self.abscissae)
 
-    def set_state(self, history):
+    def set_state(self, state):
+        history, abscissae = state
         self.history = [h.copy() for h in history]
+        self.abscissae = list(abscissae)
 
 
 class Algorithm:
@@ -151,6 +184,8 @@ class Algorithm:
         self.latest = {}
         #: {slave: array of the exchanged outputs (outputs_of order)} at the last step
         self.exchanged = {}
+        #: {slave: array of the inputs (input_names order)} last set on it
+        self.applied = {}
         self.floor = floor
         self.scale = {name: np.full(len(outs), floor) for name, outs in self.outputs_of.items()}
 
@@ -170,53 +205,87 @@ class Algorithm:
 
     def initialize(self):
         for name in self.slaves:
-            self.extrapolators[name].push(self._read(name))
+            self.extrapolators[name].push(self._read(name), 0)
+        # the start is consistent: each input holds the output it is connected to
+        for name in self.slaves:
+            inputs = self._gathered(name, self.exchanged)
+            if inputs is not None:
+                self.applied[name] = inputs
         self._update_scale()
 
     def _update_scale(self):
         for name, values in self.exchanged.items():
             np.maximum(self.scale[name], np.abs(values), out=self.scale[name])
 
+    def _gathered(self, target, source_values):
+        """The inputs of ``target`` (input_names order) from {source:
+        exchanged array}, or None when it has none."""
+        parts = [source_values[source][index] for source, index in self._gather[target]]
+        if not parts:
+            return None
+        return parts[0] if len(parts) == 1 else np.concatenate(parts)
+
     def _set_inputs(self, target, source_values):
         """Set the inputs of ``target`` from {source: exchanged array}."""
-        parts = [source_values[source][index] for source, index in self._gather[target]]
-        if parts:
-            self.slaves[target].set_inputs(self.input_names[target],
-                                           parts[0] if len(parts) == 1 else np.concatenate(parts))
+        inputs = self._gathered(target, source_values)
+        if inputs is not None:
+            self.slaves[target].set_inputs(self.input_names[target], inputs)
+            self.applied[target] = inputs
 
-    def _predicted(self):
-        return {name: self.extrapolators[name].predict() for name in self.slaves}
+    def _predicted(self, at):
+        return {name: self.extrapolators[name].predict(at) for name in self.slaves}
 
-    def _finish(self, coupled=False):
+    def _finish(self, at, coupled=False):
         if coupled:
             # the scales only serve the convergence test of coupled steps
             self._update_scale()
         for name in self.slaves:
-            self.extrapolators[name].push(self.exchanged[name])
+            self.extrapolators[name].push(self.exchanged[name], at)
 
     def do_step(self, n):
         """Advance from t_n to t_{n+1}; returns a StepReport."""
-        if n < self.extrapolation:
-            return self._coupled_step(n, self.startup_tolerance, self.startup_max_iterations)
-        return self._explicit_step(n)
+        return self.advance(self.time(n), self.step, n + 1)
 
-    def _explicit_step(self, n):
+    def advance(self, t, h, at):
+        """One macro step from t over h (s), its end at abscissa ``at`` of the
+        extrapolation (module docstring); returns a StepReport. While the
+        history is shorter than the extrapolation needs, the step is coupled
+        (class docstring)."""
+        if len(next(iter(self.extrapolators.values())).history) <= self.extrapolation:
+            return self._coupled_step(t, h, at, self.startup_tolerance,
+                                      self.startup_max_iterations)
+        return self._explicit_step(t, h, at)
+
+    def get_state(self):
+        """The master's own state (extrapolation history, last values read and
+        set, scales): with the slaves' states, what a rollback restores."""
+        return ({name: e.get_state() for name, e in self.extrapolators.items()},
+                dict(self.latest), dict(self.exchanged), dict(self.applied),
+                {name: s.copy() for name, s in self.scale.items()})
+
+    def set_state(self, state):
+        extrapolators, latest, exchanged, applied, scale = state
+        for name, e in self.extrapolators.items():
+            e.set_state(extrapolators[name])
+        self.latest, self.exchanged, self.applied = dict(latest), dict(exchanged), dict(applied)
+        self.scale = {name: s.copy() for name, s in scale.items()}
+
+    def _explicit_step(self, t, h, at):
         raise NotImplementedError
 
-    def _coupled_step(self, n, tolerance, max_iterations):
+    def _coupled_step(self, t, h, at, tolerance, max_iterations):
         """Repeat the step, rolling every slave back with its state, until
         every exchanged value agrees with its input: |y - u| <= tolerance * s,
         s the largest |y| of that value so far (floored); else SimulationError
         naming the time, the iteration count and the worst variable."""
-        t = self.time(n)
         states = {name: slave.get_state() for name, slave in self.slaves.items()}
         try:
-            guess = self._predicted()
+            guess = self._predicted(at)
             for iteration in range(1, max_iterations + 1):
                 for name in self.slaves:
                     self._set_inputs(name, guess)
                 for slave in self.slaves.values():
-                    slave.do_step(t, self.step)
+                    slave.do_step(t, h)
                 for name in self.slaves:
                     self._read(name)
                 worst, where = 0.0, None
@@ -229,7 +298,7 @@ class Algorithm:
                     if err[i] > worst:
                         worst, where = float(err[i]), f"{name}.{self.outputs_of[name][i]}"
                 if worst <= tolerance:
-                    self._finish(coupled=True)
+                    self._finish(at, coupled=True)
                     return StepReport(True, iteration, worst)
                 guess = dict(self.exchanged)
                 if iteration < max_iterations:
@@ -249,15 +318,15 @@ class JacobiAlgorithm(Algorithm):
 
     name = "jacobi"
 
-    def _explicit_step(self, n):
-        predicted = self._predicted()
+    def _explicit_step(self, t, h, at):
+        predicted = self._predicted(at)
         for name in self.slaves:
             self._set_inputs(name, predicted)
         for slave in self.slaves.values():
-            slave.do_step(self.time(n), self.step)
+            slave.do_step(t, h)
         for name in self.slaves:
             self._read(name)
-        self._finish()
+        self._finish(at)
         return EXPLICIT_STEP
 
 
@@ -274,13 +343,13 @@ class GaussSeidelAlgorithm(Algorithm):
             raise ParameterError(f"Gauss-Seidel order {self.order} must name each slave once "
                                  f"({', '.join(self.slaves)})")
 
-    def _explicit_step(self, n):
-        values = self._predicted()
+    def _explicit_step(self, t, h, at):
+        values = self._predicted(at)
         for name in self.order:
             self._set_inputs(name, values)
-            self.slaves[name].do_step(self.time(n), self.step)
+            self.slaves[name].do_step(t, h)
             values[name] = self._read(name)
-        self._finish()
+        self._finish(at)
         return EXPLICIT_STEP
 
 
@@ -301,8 +370,8 @@ class IterativeAlgorithm(Algorithm):
         self.tolerance = float(tolerance)
         self.max_iterations = int(max_iterations)
 
-    def do_step(self, n):
-        return self._coupled_step(n, self.tolerance, self.max_iterations)
+    def advance(self, t, h, at):
+        return self._coupled_step(t, h, at, self.tolerance, self.max_iterations)
 
 
 ALGORITHMS = {cls.name: cls for cls in (JacobiAlgorithm, GaussSeidelAlgorithm, IterativeAlgorithm)}

@@ -3,6 +3,7 @@ from the algorithms (they read slaves, never step them)."""
 import numpy as np
 
 from ..results import COLUMNS, Recorder
+from .energy import BondPowers, EnergyLedger
 
 #: where each recorded column comes from
 COLUMN_SOURCE = {name: ("pavement" if name[:1] == "w" or name.startswith("zc") else "vehicle")
@@ -50,3 +51,63 @@ class RecordingObserver:
     def drain(self):
         """Hand every recorded row to the sink (master.results.Recorder)."""
         self.recorder.drain()
+
+
+class EnergyObserver:
+    """The interface energy of a run (master/cosim/energy.py): at every
+    communication point, per bond, the energy each side has exchanged so
+    far and the cumulative residual, in ``history`` (rows: time (s), then
+    per bond the force side's energy, the velocity side's, the residual,
+    J; ``columns`` names them).
+
+    ``start(point)`` with the first communication point, ``observe(point)``
+    with each next one (master.cosim.adaptive.Point: the exchanged outputs
+    and the inputs the step ended with). At the start the inputs are the
+    outputs they are connected to (the start is consistent).
+    """
+
+    def __init__(self, bonds, algorithm, capacity):
+        self.powers = BondPowers(bonds, algorithm.outputs_of, algorithm.input_names)
+        self.ledger = EnergyLedger(self.powers)
+        bond = self.powers.bonds[0]
+        self.sides = (bond.force_source, bond.velocity_source)
+        self.columns = ("time",) + tuple(f"E_{side}_{label}" for side in self.sides
+                                         for label in self.powers.labels) + tuple(
+            f"residual_{label}" for label in self.powers.labels)
+        self._rows = np.zeros((capacity, len(self.columns)))
+        self.count = 0
+
+    def _record(self, t):
+        ledger = self.ledger
+        self._rows[self.count] = np.concatenate(
+            [(t,), ledger.energy["force"], ledger.energy["velocity"], ledger.residual])
+        self.count += 1
+
+    def start(self, point):
+        self.ledger.start(point.time, point.exchanged, point.applied)
+        self._record(point.time)
+
+    def observe(self, point):
+        self.ledger.add(point.time, point.exchanged, point.applied)
+        self._record(point.time)
+
+    def history(self):
+        return self._rows[:self.count]
+
+    def summary(self):
+        """The run's interface energy for its summary (J; per bond lists in
+        the order of the bonds): what each side exchanged, the residual per
+        bond, energy_residual_J = sum of |residual|, energy_exchanged_J =
+        the sum of the integrals of |power| the force side saw, their ratio,
+        and the largest step indicator (EnergyLedger)."""
+        ledger = self.ledger
+        residual = float(np.abs(ledger.residual).sum())
+        exchanged = float(ledger.throughput.sum())
+        force_side, velocity_side = self.sides
+        return {f"energy_{force_side}_J": ledger.energy["force"].tolist(),
+                f"energy_{velocity_side}_J": ledger.energy["velocity"].tolist(),
+                "energy_residual_bonds_J": ledger.residual.tolist(),
+                "energy_bonds": list(self.powers.labels),
+                "energy_residual_J": residual, "energy_exchanged_J": exchanged,
+                "energy_residual_ratio": residual / exchanged if exchanged > 0 else 0.0,
+                "energy_indicator_max": ledger.indicator_max}

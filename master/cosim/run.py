@@ -25,8 +25,9 @@ from pavement_fmu import Pavement, make_road
 from .. import interrupts
 from .algorithms import make_algorithm
 from ..config import step_count
-from ..coupling import CONNECTIONS, FORCES, PAVEMENT_TO_VEHICLE, POSITIONS, consistent_start
-from .observers import RecordingObserver
+from ..coupling import (BONDS, CONNECTIONS, FORCES, PAVEMENT_TO_VEHICLE, POSITIONS, TIRES,
+                        consistent_start)
+from .observers import EnergyObserver, RecordingObserver
 from ..reference import preroll_vehicle
 from ..results import recorded_run, run_summary
 
@@ -147,34 +148,55 @@ def close_slaves(slaves):
         slave.close()
 
 
+#: what the Richardson estimate of an adaptive run looks at: the exchanged
+#: forces and surface, the body acceleration and the deflections
+ESTIMATED = {"vehicle": tuple(FORCES) + ("ab",),
+             "pavement": tuple(PAVEMENT_TO_VEHICLE) + tuple(f"w{i}" for i in TIRES)}
+
+
 def run_cosim(config, algorithm="jacobi", step=None, extrapolation=None, fmu_dir=None,
-              observer=None, start="loop", sink=None, progress=None, **options):
+              observer=None, start="loop", sink=None, progress=None, adaptive=None,
+              estimator="richardson", step_min=None, step_max=None, **options):
     """Co-simulate the configured system.
 
     Parameters
     ----------
     config : master.config.Config
     algorithm : 'jacobi', 'gauss-seidel' or 'iterative'
-    step : communication step H (s); default config.simulation.dt
+    step : communication step H (s); default config.simulation.dt (adaptive:
+        the first H, default step_min)
     extrapolation : 0, 1 or 2 (default 0; the iterative scheme's first guess: 1)
     start : 'loop', 'generic' or 'fmpy-ssp' (module docstring)
     sink : master.results.CsvStream the recorded rows are streamed to
         (with the default observer)
     progress : master.progress.RunProgress shown as the run goes (with the
         default observer)
+    adaptive : None (fixed H) or the tolerance of the error-controlled step
+        (master/cosim/adaptive.py), with ``estimator`` ('richardson',
+        'energy') and the bounds ``step_min``, ``step_max`` (s, multiples of
+        config.simulation.dt)
     options : passed to the algorithm (order, tolerance, max_iterations)
 
     Returns (rows, summary) like run_reference, the summary with
-    ``algorithm``, ``step``, ``extrapolation`` and the largest iteration count.
+    ``algorithm``, ``step``, ``extrapolation``, the largest iteration count,
+    ``steps`` (communication steps taken), ``rejected_steps``, ``H_min``,
+    ``H_max`` (s), ``error_estimate`` (adaptive: the largest accepted
+    estimate; fixed H: the largest energy indicator) and the interface
+    energy (master.cosim.observers.EnergyObserver.summary).
     A failure raises SimulationError, an interruption (master.interrupts)
     Interrupted, with ``.rows`` holding what was recorded, all handed to the
     sink; the FMUs are freed and their unpacked copies removed either way.
     """
+    from .adaptive import AdaptiveAlgorithm, FixedSteps, step_bounds
     sim = config.simulation
-    step = sim.dt if step is None else float(step)
-    if not step > 0:
-        raise ParameterError(f"parameter step={step!r} is out of range: must be > 0 s")
-    steps = step_count(sim.duration, step, "step")
+    if adaptive is None:
+        step = sim.dt if step is None else float(step)
+        if not step > 0:
+            raise ParameterError(f"parameter step={step!r} is out of range: must be > 0 s")
+        steps = step_count(sim.duration, step, "step")
+    else:
+        steps = step_count(sim.duration, sim.dt)
+        step_bounds(sim.dt, adaptive, estimator, step_min, step_max, step)  # before any FMU
     if start not in START_MODES:
         raise ParameterError(f"unknown start {start!r} (known: {', '.join(START_MODES)})")
     from ..export.build import ensure_fmus
@@ -187,25 +209,41 @@ def run_cosim(config, algorithm="jacobi", step=None, extrapolation=None, fmu_dir
     with recorded_run(observer, progress):
         slaves = open_slaves(config, paths, values)
         try:
-            alg = make_algorithm(algorithm, slaves, CONNECTIONS, step, extrapolation,
-                                 observed=observer.outputs, **options)
+            alg = make_algorithm(algorithm, slaves, CONNECTIONS, sim.dt if step is None else step,
+                                 extrapolation, observed=observer.outputs, **options)
+            if adaptive is None:
+                driver = FixedSteps(alg, steps)
+            else:
+                driver = AdaptiveAlgorithm(alg, sim.dt, steps, adaptive, estimator, step_min,
+                                           step_max, step, signals=ESTIMATED, bonds=BONDS)
+            energy = EnergyObserver(BONDS, alg, steps + 1)
             initialize(slaves, start, inputs)
-            alg.initialize()
+            first = driver.initialize()
             if start == "fmpy-ssp":
                 for extrapolator in alg.extrapolators.values():
-                    extrapolator.set_state([np.zeros_like(extrapolator.history[0])])
-            observer.observe(0.0, alg.latest)
-            for n in range(steps):
+                    extrapolator.set_state(([np.zeros_like(extrapolator.history[0])], [0]))
+            observer.observe(0.0, first.latest)
+            energy.start(first)
+            while not driver.finished:
                 interrupts.check()
-                report = alg.do_step(n)
+                report = driver.do_step()
                 max_iterations = max(max_iterations, report.iterations)
-                observer.observe(alg.time(n + 1), alg.latest)
+                for point in report.points:
+                    observer.observe(point.time, point.latest)
+                    energy.observe(point)
         finally:
             close_slaves(slaves)
     rows = observer.rows()
+    energy_summary = energy.summary()
     summary = dict(run_summary(rows, config, Vehicle(config.vehicle).static_wheel_load),
                    wall_s=_time.perf_counter() - wall0,
                    algorithm=algorithm, step=step,
-                   extrapolation=alg.extrapolation, steps=steps,
-                   modes=config.pavement.NM * config.pavement.NN, max_iterations=max_iterations)
+                   extrapolation=alg.extrapolation, steps=energy.count - 1,
+                   modes=config.pavement.NM * config.pavement.NN, max_iterations=max_iterations,
+                   rejected_steps=driver.rejected, H_min=driver.h_used[0],
+                   H_max=driver.h_used[1], adaptive=adaptive,
+                   estimator=estimator if adaptive is not None else "energy",
+                   error_estimate=(driver.error_estimate if adaptive is not None
+                                   else energy_summary["energy_indicator_max"]),
+                   tolerance_violations=driver.violations, **energy_summary)
     return rows, summary

@@ -1,0 +1,357 @@
+"""Error-controlled co-simulation: the communication step H chosen at every
+macro step from a local error estimate (docs/COSIM.md).
+
+:class:`AdaptiveAlgorithm` drives a fixed-step algorithm of
+master/cosim/algorithms.py (Jacobi, Gauss-Seidel or iterative, any
+extrapolation order) through its ``advance(t, h, at)``, with H an integer
+multiple m of the FMUs' internal step (the tick, config.simulation.dt) and
+times counted in ticks (t = k * tick, never t += H). Two estimators:
+
+``richardson``
+    step doubling: from the state at t, one step of 2H, then (the slaves
+    and the master rolled back with their exact states) two steps of H.
+    The scheme's error in an exchanged output at the end of a step goes as
+    H^q, q = p + 1 for extrapolation order p (the extrapolated input's
+    error; the iterative scheme's, q = 2, is the inputs' linear
+    interpolation inside the FMUs), so the error of the two H steps is
+    |y_2H - y_H,H| / (2^q - 1), scaled by the largest |y| of that signal so
+    far, the largest over the estimated signals. The two H steps are kept;
+    a rejected pair is rolled back and retried with a smaller H. Cost: two
+    macro steps' work per step of H.
+``energy``
+    the power-bond energy residual (ECCO, Sadjina et al. 2017; see
+    master/cosim/energy.py): the indicator of EnergyLedger, the mean power
+    mismatch over the step relative to the bond's power scale, which goes
+    as H^q too. No rollback, no extra step: the step is always accepted and
+    the estimate only sets the next H.
+
+The controller (:class:`PIController`) is the PI step-size controller of
+Gustafsson (1988) in the form of Hairer & Wanner II, section IV.2: with
+r_n = err_n / TOL, H_{n+1} = H_n * clip(s * r_n^-(kI + kP) * r_{n-1}^kP,
+shrink, grow), kI = 0.3 / q, kP = 0.4 / q, safety s = 0.9; after a
+rejection H = H * clip(s * r^(-1/q), shrink, s) and the next step does not
+grow. The wanted H is kept as a real number; the step taken is
+floor(H / tick) ticks within [step_min, step_max] (the last step may be
+shorter, to end on the stop time). At step_min a step above the tolerance
+is accepted and counted (``violations``).
+
+Call order as the fixed-step algorithms: ``initialize()`` once, then
+``do_step()`` until ``finished``; each returns an :class:`AdaptiveReport`
+whose ``points`` are the accepted communication points, for the observers.
+:class:`FixedSteps` gives a fixed-step algorithm the same interface.
+"""
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from vrcommon.errors import ParameterError
+from .energy import BondPowers, EnergyLedger
+
+ESTIMATORS = ("richardson", "energy")
+
+#: default bounds of H, in internal steps
+DEFAULT_MIN_TICKS = 1
+DEFAULT_MAX_TICKS = 16
+
+
+@dataclass(frozen=True)
+class Point:
+    """One accepted communication point: time (s), what was read
+    ({slave: OutputValues}), the exchanged outputs and the inputs set on
+    each slave for the step that ended there ({slave: array})."""
+    time: float
+    latest: dict
+    exchanged: dict
+    applied: dict
+
+
+@dataclass(frozen=True)
+class AdaptiveReport:
+    points: tuple
+    rejected: int = 0
+    estimate: float | None = None     #: normalized error estimate of the accepted step
+    iterations: int = 1
+
+
+@dataclass(frozen=True)
+class PIController:
+    """PI step-size controller (module docstring); ``order`` is q, the power
+    of H the error estimate goes with."""
+    order: float
+    safety: float = 0.9
+    grow: float = 2.0
+    shrink: float = 0.2
+
+    #: r below this counts as this (an exact step: grow at the cap)
+    TINY = 1e-10
+
+    def accepted(self, h, r, r_previous=None):
+        """The next H (s) after an accepted step of h (s) with r = err / TOL."""
+        k_i, k_p = 0.3 / self.order, 0.4 / self.order
+        r = max(r, self.TINY)
+        r_previous = r if r_previous is None else max(r_previous, self.TINY)
+        factor = self.safety * r ** -(k_i + k_p) * r_previous ** k_p
+        return h * min(self.grow, max(self.shrink, factor))
+
+    def rejected(self, h, r):
+        """The H (s) to retry a rejected step of h (s) with, r = err / TOL > 1."""
+        return h * min(self.safety, max(self.shrink, self.safety * r ** (-1.0 / self.order)))
+
+
+def ticks_of(value, tick, name):
+    """``value`` (s) as a whole number of ticks (s), or ParameterError."""
+    m = round(value / tick)
+    if not (math.isfinite(value) and m >= 1 and abs(m * tick - value) <= 1e-6 * tick):
+        raise ParameterError(f"parameter {name}={value!r} s is not a whole multiple of the "
+                             f"FMUs' internal step dt={tick!r} s (>= 1 of them)")
+    return int(m)
+
+
+def step_bounds(tick, tolerance, estimator="richardson", step_min=None, step_max=None,
+                step=None):
+    """Check the options of an AdaptiveAlgorithm (one ParameterError naming
+    the bad one); returns the smallest, the largest and the first H in
+    ticks of ``tick`` (s)."""
+    if not tick > 0:
+        raise ParameterError(f"parameter dt={tick!r} is out of range: must be > 0 s")
+    if not (isinstance(tolerance, (int, float)) and math.isfinite(tolerance) and tolerance > 0):
+        raise ParameterError(f"--adaptive tolerance {tolerance!r} is out of range: must be "
+                             "a finite number > 0")
+    if estimator not in ESTIMATORS:
+        raise ParameterError(f"unknown estimator {estimator!r} (known: {', '.join(ESTIMATORS)})")
+    m_min = DEFAULT_MIN_TICKS if step_min is None else ticks_of(step_min, tick, "step_min")
+    m_max = (max(DEFAULT_MAX_TICKS, m_min) if step_max is None
+             else ticks_of(step_max, tick, "step_max"))
+    if m_min > m_max:
+        raise ParameterError(f"parameter step_min={m_min * tick:g} s is above "
+                             f"step_max={m_max * tick:g} s")
+    m0 = m_min if step is None else ticks_of(step, tick, "step")
+    if not m_min <= m0 <= m_max:
+        raise ParameterError(f"parameter step={m0 * tick:g} s is outside [step_min, "
+                             f"step_max] = [{m_min * tick:g}, {m_max * tick:g}] s")
+    return m_min, m_max, m0
+
+
+def _point(alg, t):
+    return Point(t, dict(alg.latest), dict(alg.exchanged), dict(alg.applied))
+
+
+class Driver:
+    """What the run loop sees of an algorithm: ``initialize()`` (the first
+    communication point), ``do_step()`` (an AdaptiveReport) until
+    ``finished``, ``latest``; ``ticks`` counts the driver's clock up to
+    ``stop``, ``base`` is the fixed-step algorithm it steps."""
+
+    @property
+    def finished(self):
+        return self.ticks >= self.stop
+
+    @property
+    def latest(self):
+        return self.base.latest
+
+
+class FixedSteps(Driver):
+    """A fixed-step algorithm (Algorithm.do_step(n)) driven as an
+    AdaptiveAlgorithm is: ``steps`` steps of its own H (its tick)."""
+
+    def __init__(self, algorithm, steps):
+        self.base = algorithm
+        self.stop = int(steps)
+        self.ticks = 0
+        self.rejected = self.violations = 0
+        self.h_used = (algorithm.step, algorithm.step)
+        self.error_estimate = None
+
+    def initialize(self):
+        self.base.initialize()
+        return _point(self.base, 0.0)
+
+    def do_step(self):
+        report = self.base.do_step(self.ticks)
+        self.ticks += 1
+        return AdaptiveReport((_point(self.base, self.base.time(self.ticks)),),
+                              iterations=report.iterations)
+
+
+class AdaptiveAlgorithm(Driver):
+    """Error-controlled communication step over a fixed-step algorithm
+    (module docstring).
+
+    Parameters
+    ----------
+    base : master.cosim.algorithms.Algorithm (its own ``step`` is not used)
+    tick : float, the FMUs' internal step (s); H is a multiple of it
+    stop_ticks : int, the stop time in ticks
+    tolerance : float, TOL for the normalized error estimate (> 0)
+    estimator : 'richardson' or 'energy'
+    step_min, step_max : bounds of H (s), whole multiples of tick
+        (default 1 and 16 ticks)
+    step : the first H (s), a multiple of tick (default step_min)
+    signals : {slave: (output, ...)} the Richardson estimate looks at, each
+        read by the base (its exchanged and observed outputs); default the
+        exchanged outputs
+    bonds : master.coupling.PowerBond sequence (the energy estimator)
+    floor : smallest scale of a signal (its unit) or of a bond's power (W)
+    """
+
+    name = "adaptive"
+
+    def __init__(self, base, tick, stop_ticks, tolerance, estimator="richardson",
+                 step_min=None, step_max=None, step=None, signals=None, bonds=(),
+                 floor=1e-12):
+        self.m_min, self.m_max, m0 = step_bounds(tick, tolerance, estimator, step_min,
+                                                 step_max, step)
+        self.base, self.tick, self.stop = base, float(tick), int(stop_ticks)
+        self.tolerance, self.estimator = float(tolerance), estimator
+        self.h_wanted = m0 * self.tick
+        order = 2 if base.name == "iterative" else base.extrapolation + 1
+        self.controller = PIController(order)
+        signals = signals if signals is not None else base.outputs_of
+        self._signal_index = {}
+        for name, outs in signals.items():
+            missing = [o for o in outs if o not in base.read_of.get(name, ())]
+            if missing:
+                raise ParameterError(f"estimated signal {name}.{missing[0]} is not read from "
+                                     f"the slave {name!r}")
+            self._signal_index[name] = np.array([base.read_of[name].index(o) for o in outs],
+                                                dtype=np.intp)
+        self.signals = {name: tuple(outs) for name, outs in signals.items()}
+        self.floor = floor
+        if estimator == "energy":
+            if not bonds:
+                raise ParameterError("the energy estimator needs power bonds (force, velocity "
+                                     "pairs) between the slaves")
+            self.ledger = EnergyLedger(BondPowers(bonds, base.outputs_of, base.input_names),
+                                       floor)
+        self.ticks = 0
+        self.rejected = self.violations = 0
+        self.h_used = None                      # (smallest, largest) H taken (s)
+        self.error_estimate = 0.0               # largest accepted normalized estimate
+        self._scale = {name: np.full(len(ix), floor) for name, ix in self._signal_index.items()}
+        self._r_previous = None
+        #: (end time (s), H (s), normalized estimate, accepted) of every attempt
+        self.log = []
+
+    def initialize(self):
+        self.base.initialize()
+        self._track(self.base.latest)
+        point = _point(self.base, 0.0)
+        if self.estimator == "energy":
+            self.ledger.start(0.0, point.exchanged, point.applied)
+        return point
+
+    def do_step(self):
+        """One accepted step (after any rejected ones); returns an AdaptiveReport."""
+        if self.estimator == "energy":
+            return self._energy_step()
+        return self._richardson_step()
+
+    # -- pieces ---------------------------------------------------------------------------
+    def _ticks(self, remaining):
+        m = int(math.floor(self.h_wanted / self.tick + 1e-9))
+        return min(max(m, self.m_min), self.m_max, remaining)
+
+    def _track(self, latest):
+        for name, ix in self._signal_index.items():
+            np.maximum(self._scale[name], np.abs(latest[name].values[ix]), out=self._scale[name])
+
+    def _selected(self, latest):
+        return {name: latest[name].values[ix].copy() for name, ix in self._signal_index.items()}
+
+    def _advance(self, m):
+        """Advance the base m ticks from self.ticks; returns (point, StepReport)."""
+        t = self.ticks * self.tick
+        report = self.base.advance(t, m * self.tick, self.ticks + m)
+        self.ticks += m
+        return _point(self.base, self.ticks * self.tick), report
+
+    def _accept(self, m, r):
+        h = m * self.tick
+        self.h_used = (h, h) if self.h_used is None else (min(self.h_used[0], h),
+                                                          max(self.h_used[1], h))
+        if r is not None:
+            self.error_estimate = max(self.error_estimate, r * self.tolerance)
+            # a step that was the wanted H rounded down to whole ticks grows
+            # from the wanted H: from the step taken, a factor below
+            # (m + 1) / m would never reach the next tick
+            rounded = m == int(math.floor(self.h_wanted / self.tick + 1e-9))
+            wanted = self.controller.accepted(self.h_wanted if rounded else h, r,
+                                              self._r_previous)
+            self.h_wanted = min(max(wanted, self.m_min * self.tick), self.m_max * self.tick)
+            self._r_previous = r
+
+    def _energy_step(self):
+        m = self._ticks(self.stop - self.ticks)
+        point, report = self._advance(m)
+        self._track(point.latest)
+        estimate = self.ledger.add(point.time, point.exchanged, point.applied)
+        r = estimate / self.tolerance
+        if r > 1.0 and m <= self.m_min:
+            self.violations += 1
+        self.log.append((point.time, m * self.tick, estimate, True))
+        self._accept(m, r)
+        return AdaptiveReport((point,), 0, estimate, report.iterations)
+
+    def _richardson_step(self):
+        remaining = self.stop - self.ticks
+        if remaining < 2:               # a last single tick cannot be halved
+            point, report = self._advance(remaining)
+            self._track(point.latest)
+            self._accept(remaining, None)
+            return AdaptiveReport((point,), 0, None, report.iterations)
+        states = {name: slave.get_state() for name, slave in self.base.slaves.items()}
+        master = self.base.get_state()
+        start, rejected, iterations = self.ticks, 0, 1
+        try:
+            while True:
+                m = min(self._ticks(remaining), remaining // 2)
+                _, report = self._advance(2 * m)
+                iterations = max(iterations, report.iterations)
+                coarse = self._selected(self.base.latest)
+                self._restore(states, master, start)
+                half, report = self._advance(m)
+                iterations = max(iterations, report.iterations)
+                end, report = self._advance(m)
+                iterations = max(iterations, report.iterations)
+                r = self._richardson_error(coarse, end.latest)
+                # at step_min (or a last step shorter than it) there is no
+                # smaller step to retry with
+                accepted = r <= 1.0 or m <= self.m_min
+                self.log.append((end.time, m * self.tick, r * self.tolerance, accepted))
+                if accepted:
+                    break
+                rejected += 1
+                self._restore(states, master, start)
+                self.h_wanted = self.controller.rejected(m * self.tick, r)
+        finally:
+            for name, slave in self.base.slaves.items():
+                slave.free_state(states[name])
+        if r > 1.0:
+            self.violations += 1
+        self.rejected += rejected
+        self._track(half.latest)
+        self._track(end.latest)
+        self._accept(m, r)
+        self._accept(m, None)               # the pair's second step
+        if rejected:
+            self.h_wanted = min(self.h_wanted, m * self.tick)
+        return AdaptiveReport((half, end), rejected, r * self.tolerance, iterations)
+
+    def _richardson_error(self, coarse, latest):
+        """r = the largest scaled error / TOL of two steps against one of
+        twice the size."""
+        worst = 0.0
+        for name, ix in self._signal_index.items():
+            fine = latest[name].values[ix]
+            if len(ix):
+                worst = max(worst, float(np.max(np.abs(fine - coarse[name])
+                                                / np.maximum(self._scale[name], np.abs(fine)))))
+        return worst / (2.0 ** self.controller.order - 1.0) / self.tolerance
+
+    def _restore(self, states, master, ticks):
+        for name, slave in self.base.slaves.items():
+            slave.set_state(states[name])
+        self.base.set_state(master)
+        self.ticks = ticks

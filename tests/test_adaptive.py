@@ -1,0 +1,362 @@
+"""The error-controlled communication step (master/cosim/adaptive.py) on a
+linear two-mass oscillator split into two slaves, whose coupled solution is
+known exactly (the matrix exponential of the whole system), and the
+interface energy (master/cosim/energy.py).
+
+Mass 1 (slave A) is held by a spring and a damper to the ground and takes
+the coupling force F as input; slave B is mass 2 with the coupling spring
+and damper between the masses: it takes x1, v1 as input and outputs
+F = kc (x2 - x1) + cc (v2 - v1), the force on mass 1 (direct feedthrough).
+Each slave integrates its own part exactly over each internal step, with
+the project's input semantics (the input set before do_step(t, H) is its
+value at t + H, linear in between from the previous one), so what differs
+from the exact solution is the coupling alone.
+"""
+import math
+
+import numpy as np
+import pytest
+from scipy.linalg import expm
+
+from master.cosim.adaptive import AdaptiveAlgorithm, FixedSteps, PIController
+from master.cosim.algorithms import GaussSeidelAlgorithm, IterativeAlgorithm, JacobiAlgorithm
+from master.cosim.energy import BondPowers, EnergyLedger
+from master.coupling import Connection, PowerBond
+from vrcommon.errors import ParameterError
+
+M1, K1, D1 = 1.0, 40.0, 0.4          # kg, N/m, N.s/m
+M2, K2, D2 = 2.0, 10.0, 0.2
+KC, CC = 60.0, 0.5                   # coupling spring (N/m) and damper (N.s/m)
+TICK = 2.5e-4                        # internal step (s)
+X0 = np.array([0.1, 0.0, -0.05, 0.3])   # x1 (m), v1 (m/s), x2 (m), v2 (m/s)
+T_END = 1.0
+
+#: the whole system, state (x1, v1, x2, v2)
+A_FULL = np.array([[0, 1, 0, 0],
+                   [-(K1 + KC) / M1, -(D1 + CC) / M1, KC / M1, CC / M1],
+                   [0, 0, 0, 1],
+                   [KC / M2, CC / M2, -(K2 + KC) / M2, -(D2 + CC) / M2]])
+
+
+def coupling_force(state):
+    """F on mass 1 (N) of a state (x1, v1, x2, v2)."""
+    x1, v1, x2, v2 = state
+    return KC * (x2 - x1) + CC * (v2 - v1)
+
+
+class LinearSlave:
+    """s' = M s + B u, y = C s + D u; u linear over each internal step from
+    its value at the previous communication point (exact integration: the
+    matrix exponential of the system augmented with u and u')."""
+
+    def __init__(self, name, M, B, C, D, s0, inputs, outputs, u0):
+        self.name, self.M, self.B, self.C, self.D = name, M, B, C, D
+        self.s, self.u_prev, self.u = np.array(s0, float), np.array(u0, float), np.array(u0, float)
+        self.inputs, self.outputs = tuple(inputs), tuple(outputs)
+        self.clock = 0
+        self._propagators = {}
+
+    def set_inputs(self, names, values):
+        for n, v in zip(names, values):
+            self.u[self.inputs.index(n)] = v
+
+    def get_outputs(self, names):
+        y = self.C @ self.s + self.D @ self.u_prev
+        return np.array([y[self.outputs.index(n)] for n in names])
+
+    def _propagator(self, h):
+        """The blocks (state, input, input rate) of the augmented propagator."""
+        if h not in self._propagators:
+            n, m = len(self.s), len(self.u)
+            big = np.zeros((n + 2 * m, n + 2 * m))
+            big[:n, :n], big[:n, n:n + m] = self.M, self.B
+            big[n:n + m, n + m:] = np.eye(m)
+            P = expm(big * h)
+            self._propagators[h] = P[:n, :n], P[:n, n:n + m], P[:n, n + m:]
+        return self._propagators[h]
+
+    def do_step(self, t, h):
+        k = max(1, math.ceil(h / TICK - 1e-9))
+        sub = h / k
+        rate = (self.u - self.u_prev) / h
+        p_s, p_u, p_r = self._propagator(sub)
+        s, u, du = self.s, self.u_prev, p_r @ rate
+        for j in range(1, k + 1):
+            s = p_s @ s + p_u @ u + du
+            u = self.u_prev + rate * (sub * j)
+        self.s = s
+        self.u_prev = self.u.copy()
+        self.clock += k
+
+    def get_state(self):
+        return self.s.copy(), self.u_prev.copy(), self.u.copy(), self.clock
+
+    def set_state(self, state):
+        s, u_prev, u, clock = state
+        self.s, self.u_prev, self.u, self.clock = s.copy(), u_prev.copy(), u.copy(), clock
+
+    def free_state(self, state):
+        pass
+
+
+def make_system(x0=X0):
+    a = LinearSlave("A", np.array([[0, 1], [-K1 / M1, -D1 / M1]]), np.array([[0], [1 / M1]]),
+                    np.eye(2), np.zeros((2, 1)), x0[:2], ["F"], ["x1", "v1"],
+                    [coupling_force(x0)])
+    # B's outputs: F (feedthrough of x1, v1) and x2
+    b = LinearSlave("B", np.array([[0, 1], [-(K2 + KC) / M2, -(D2 + CC) / M2]]),
+                    np.array([[0, 0], [KC / M2, CC / M2]]),
+                    np.array([[KC, CC], [1, 0]]), np.array([[-KC, -CC], [0, 0]]),
+                    x0[2:], ["x1", "v1"], ["F", "x2"], x0[:2])
+    conns = [Connection("A", "x1", "B", "x1"), Connection("A", "v1", "B", "v1"),
+             Connection("B", "F", "A", "F")]
+    return {"A": a, "B": b}, conns
+
+
+BONDS = (PowerBond("B", "F", "A", "v1"),)
+#: every output is read (x2 is not exchanged) and estimated
+OBSERVED = {"B": ["x2"]}
+SIGNALS = {"A": ("x1", "v1"), "B": ("F", "x2")}
+#: the coupled state read back from the slaves
+state_of = lambda slaves: np.concatenate([slaves["A"].s, slaves["B"].s])
+
+
+def exact(t):
+    return expm(A_FULL * t) @ X0
+
+
+def outputs_of_state(state):
+    """(x1, v1, F, x2) of a coupled state."""
+    return np.array([state[0], state[1], coupling_force(state), state[2]])
+
+
+def adaptive(tolerance, cls=JacobiAlgorithm, estimator="richardson", extrapolation=1,
+             step_min=TICK, step_max=64 * TICK, step=None, base_options=None, **kw):
+    slaves, conns = make_system()
+    base = cls(slaves, conns, TICK, extrapolation=extrapolation, observed=OBSERVED,
+               **(base_options or {}))
+    kw.setdefault("signals", SIGNALS)
+    alg = AdaptiveAlgorithm(base, TICK, round(T_END / TICK), tolerance, estimator, step_min,
+                            step_max, step, bonds=BONDS, **kw)
+    return slaves, alg
+
+
+def run_to_end(alg, on_step=None):
+    alg.initialize()
+    points = []
+    while not alg.finished:
+        report = alg.do_step()
+        points.extend(report.points)
+        if on_step:
+            on_step(report)
+    return points
+
+
+def global_error(slaves, points):
+    """Largest |y - y_exact| over the run's points, relative to the largest
+    |y_exact| of each signal, the largest over x1, v1, F, x2 (reference: the
+    matrix exponential of the whole system)."""
+    rows, truth = [], []
+    for p in points:
+        rows.append(np.concatenate([p.latest["A"].values, p.latest["B"].values]))
+        truth.append(outputs_of_state(exact(p.time)))
+    rows, truth = np.array(rows), np.array(truth)
+    return float(np.max(np.abs(rows - truth).max(axis=0) / np.abs(truth).max(axis=0)))
+
+
+def test_exact_slaves_reproduce_the_exact_solution_when_iterated():
+    # the yardstick first: strongly coupled at H = tick, the split system's
+    # only error is the linear input interpolation inside each step, O(H^2)
+    slaves, conns = make_system()
+    base = IterativeAlgorithm(slaves, conns, TICK, tolerance=1e-14, max_iterations=50,
+                              observed=OBSERVED)
+    driver = FixedSteps(base, round(T_END / TICK))
+    points = run_to_end(driver)
+    assert global_error(slaves, points) < 1e-5
+
+
+@pytest.mark.parametrize("estimator,cls,extrapolation,tolerances", [
+    ("richardson", JacobiAlgorithm, 0, (1e-1, 1e-2)),
+    ("richardson", JacobiAlgorithm, 1, (1e-2, 1e-3, 1e-4)),
+    ("richardson", JacobiAlgorithm, 2, (1e-2, 1e-3, 1e-4)),
+    ("richardson", GaussSeidelAlgorithm, 1, (1e-2, 1e-3, 1e-4)),
+    ("energy", JacobiAlgorithm, 1, (1e-2, 1e-3, 1e-4)),
+    ("energy", JacobiAlgorithm, 2, (1e-2, 1e-3, 1e-4)),
+    ("energy", GaussSeidelAlgorithm, 1, (1e-2, 1e-3, 1e-4)),
+])
+def test_global_error_falls_with_the_tolerance(estimator, cls, extrapolation, tolerances):
+    """The achieved error against the exact solution, at each tolerance
+    (zero-order hold: above 1e-2 the smallest step, one tick, is reached)."""
+    errors, steps = [], []
+    for tolerance in tolerances:
+        slaves, alg = adaptive(tolerance, cls, estimator, extrapolation)
+        errors.append(global_error(slaves, run_to_end(alg)))
+        steps.append(len(alg.log))
+    assert all(a > b for a, b in zip(errors, errors[1:])), errors
+    assert all(a < b for a, b in zip(steps, steps[1:])), steps
+    # by a good part of the tolerance's factor (measured: 8.6 to 37 for a
+    # factor 100, 8.3 and 10.5 for 10); the error itself is 0.2 to 50 times
+    # the tolerance on this lightly damped oscillator, whose errors build
+    # up over many periods (docs/COSIM.md)
+    ratio = tolerances[0] / tolerances[-1]
+    assert errors[0] / errors[-1] > ratio / 15, errors
+
+
+def test_richardson_estimate_tracks_the_true_local_error():
+    """Per accepted step: the estimate against the true local error, the
+    two steps' outputs against the exact flow of the whole system from the
+    state the step started in (reference: the matrix exponential)."""
+    slaves, alg = adaptive(1e-5, JacobiAlgorithm, "richardson", 1)
+    ratios = []
+    start = {}
+
+    def before():
+        start["state"], start["ticks"] = state_of(slaves), alg.ticks
+
+    original = alg._richardson_step
+
+    def step():
+        before()
+        report = original()
+        h = (alg.ticks - start["ticks"]) * TICK
+        truth = outputs_of_state(expm(A_FULL * h) @ start["state"])
+        end = np.concatenate([report.points[-1].latest["A"].values,
+                              report.points[-1].latest["B"].values])
+        scale = np.concatenate([alg._scale["A"], alg._scale["B"]])
+        true_local = float(np.max(np.abs(end - truth) / scale))
+        if report.estimate is not None and alg.ticks > 10:
+            ratios.append(true_local / report.estimate)
+        return report
+
+    alg._richardson_step = step
+    run_to_end(alg)
+    ratios = np.array(ratios)
+    assert len(ratios) > 20
+    # within a factor 3 at 90 % of the steps, and never off by 10
+    assert np.mean((ratios > 1 / 3) & (ratios < 3)) >= 0.9, np.percentile(ratios, [5, 50, 95])
+    assert ratios.min() > 0.1 and ratios.max() < 10, (ratios.min(), ratios.max())
+
+
+def snapshot(slaves, alg):
+    """Every slave's state and the master's (extrapolation history, last
+    values read and set), as bytes."""
+    out = [(s.s.tobytes(), s.u_prev.tobytes(), s.u.tobytes(), s.clock) for s in slaves.values()]
+    history, latest, exchanged, applied, scale = alg.base.get_state()
+    for name in slaves:
+        values, abscissae = history[name]
+        out.append(([v.tobytes() for v in values], abscissae, latest[name].values.tobytes(),
+                    exchanged[name].tobytes(), applied[name].tobytes(),
+                    scale[name].tobytes()))
+    return out
+
+
+def test_a_rejected_step_leaves_every_state_exactly_as_before_it():
+    # the first H is the largest, far too long for the tolerance: rejected
+    slaves, alg = adaptive(1e-7, JacobiAlgorithm, "richardson", 2, step=64 * TICK)
+    before, restored = {}, []
+    step, restore = alg._richardson_step, alg._restore
+
+    def recording_step():
+        before["state"] = snapshot(slaves, alg)
+        return step()
+
+    def recording_restore(*args):
+        restore(*args)
+        restored.append(snapshot(slaves, alg) == before["state"])
+
+    alg._richardson_step, alg._restore = recording_step, recording_restore
+    run_to_end(alg)
+    # one restore after each coarse step, one after each rejected pair
+    assert alg.rejected >= 3
+    assert len(restored) == len(alg.log) + alg.rejected
+    assert all(restored)
+
+
+@pytest.mark.parametrize("estimator", ["richardson", "energy"])
+def test_the_step_is_a_multiple_of_the_tick_within_its_bounds(estimator):
+    step_min, step_max = 2 * TICK, 12 * TICK
+    slaves, alg = adaptive(1e-4, JacobiAlgorithm, estimator, 1, step_min=step_min,
+                           step_max=step_max)
+    points = run_to_end(alg)
+    ticks = np.round(np.array([p.time for p in points]) / TICK)
+    # every communication time is k * tick for a whole k, computed so
+    assert all(p.time == k * TICK for p, k in zip(points, ticks.astype(int).tolist()))
+    widths = np.diff(np.concatenate([[0.0], ticks]))
+    # the last step may be shorter, to end at T_END
+    assert widths[:-1].min() >= 2 and widths.max() <= 12, (widths.min(), widths.max())
+    assert points[-1].time == pytest.approx(T_END, abs=1e-12)
+    assert len(set(widths)) > 2                          # it did adapt
+    assert alg.h_used[0] >= step_min - 1e-15 or widths[-1] < 2
+    assert all(slave.clock == round(T_END / TICK) for slave in slaves.values())
+
+
+def test_the_energy_residual_is_zero_for_an_exactly_coupled_run():
+    """Iterated to round-off, each side's inputs equal the other's outputs at
+    every communication point, so the two sides' energies agree to
+    round-off; the Jacobi run's residual shows the test can fail."""
+    residual = {}
+    for name, cls, options in (("iterative", IterativeAlgorithm,
+                                dict(tolerance=1e-15, max_iterations=80)),
+                               ("jacobi", JacobiAlgorithm, {})):
+        slaves, conns = make_system()
+        base = cls(slaves, conns, 4 * TICK, extrapolation=1, **options)
+        ledger = EnergyLedger(BondPowers(BONDS, base.outputs_of, base.input_names))
+        driver = FixedSteps(base, round(T_END / (4 * TICK)))
+        first = driver.initialize()
+        ledger.start(first.time, first.exchanged, first.applied)
+        while not driver.finished:
+            for p in driver.do_step().points:
+                ledger.add(p.time, p.exchanged, p.applied)
+        residual[name] = abs(ledger.residual[0]) / ledger.throughput[0]
+    assert residual["iterative"] < 1e-13, residual
+    assert residual["jacobi"] > 1e-6, residual
+
+
+def test_energy_ledger_is_exact_for_a_power_linear_in_time():
+    # F constant, v linear in t: the power is linear, the trapezoid exact
+    bond = PowerBond("B", "F", "A", "v1", sign=-1.0)
+    powers = BondPowers([bond], {"A": ["v1"], "B": ["F"]}, {"A": ("F",), "B": ("v1",)})
+    ledger = EnergyLedger(powers)
+    # (exchanged: A's v1, B's F; applied: A's input F, B's input v1)
+    point = lambda v, v_in: ({"A": np.array([v]), "B": np.array([3.0])},
+                             {"A": np.array([3.0]), "B": np.array([v_in])})
+    ledger.start(0.0, *point(1.0, 1.0))
+    for t in (0.5, 1.25, 2.0):
+        # the force side was given v_in = v + 0.1 (a biased velocity)
+        ledger.add(t, *point(1.0 + t, 1.1 + t))
+    # force side: -3 * int_0^2 (1.1 + t) dt minus the t = 0 bias (v_in(0) = 1)
+    assert ledger.energy["velocity"][0] == pytest.approx(-3.0 * (2.0 + 2.0), rel=1e-15)
+    assert ledger.energy["force"][0] == pytest.approx(-3.0 * (4.0 + 0.2 - 0.025), rel=1e-15)
+    assert ledger.residual[0] == pytest.approx(-3.0 * 0.175, rel=1e-13)
+
+
+def test_pi_controller():
+    c = PIController(order=2)
+    assert c.accepted(1.0, 1.0, 1.0) == pytest.approx(0.9)        # on target: the safety
+    assert c.accepted(1.0, 1e-12) == 2.0                            # exact: grow at the cap
+    assert c.accepted(1.0, 0.5, 0.5) == pytest.approx(0.9 * 0.5 ** -0.15)
+    # a rising error (r_prev < r) holds back more than a steady one
+    assert c.accepted(1.0, 0.5, 0.1) < c.accepted(1.0, 0.5, 0.5)
+    assert c.rejected(1.0, 4.0) == pytest.approx(0.45)              # 0.9 * 4^(-1/2)
+    assert c.rejected(1.0, 1.01) == pytest.approx(0.9 * 1.01 ** -0.5)
+    assert c.rejected(1.0, 1e6) == 0.2
+
+
+@pytest.mark.parametrize("kw,match", [
+    (dict(tolerance=0.0), "tolerance"),
+    (dict(tolerance=float("nan")), "tolerance"),
+    (dict(estimator="guess"), "estimator"),
+    (dict(step_min=1.5 * TICK), "step_min"),
+    (dict(step_max=0.0), "step_max"),
+    (dict(step_min=8 * TICK, step_max=4 * TICK), "step_min"),
+    (dict(step=100 * TICK), "step"),
+    (dict(estimator="energy", bonds=()), "bonds"),
+    (dict(signals={"A": ("nothing",)}), "A.nothing"),
+])
+def test_bad_adaptive_options_are_one_clear_error(kw, match):
+    slaves, conns = make_system()
+    base = JacobiAlgorithm(slaves, conns, TICK)
+    options = dict(tolerance=1e-3, estimator="richardson", bonds=BONDS)
+    options.update(kw)
+    with pytest.raises(ParameterError, match=match):
+        AdaptiveAlgorithm(base, TICK, 100, **options)
