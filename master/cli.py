@@ -277,23 +277,59 @@ def cmd_compare(args):
     return 0
 
 
+def _number_list(option, text, kind, example):
+    """A comma-separated list of numbers, or one ParameterError naming ``option``."""
+    try:
+        values = [kind(v) for v in text.split(",")]
+    except ValueError:
+        raise ParameterError(f"{option} {text!r}: give numbers separated by commas, "
+                             f"e.g. {example}") from None
+    if not values:
+        raise ParameterError(f"{option} {text!r}: give at least one number")
+    return values
+
+
 def cmd_verify(args):
-    from .cosim.verify import format_table, verify
+    from .cosim import verify as v
     # a short verification run compares whole histories: measure MA1 and
     # MZr over all of it unless asked otherwise
     config = _config(args, defaults={"run_in": "0"})
-    try:
-        multiples = [int(m) for m in args.multiples.split(",")]
-    except ValueError:
-        raise ParameterError(f"--multiples {args.multiples!r}: give whole numbers separated "
-                             "by commas, e.g. 8,4,2,1") from None
-    if not multiples or min(multiples) < 1:
+    if args.adaptive and args.work_precision:
+        raise ParameterError("--adaptive and --work-precision are two studies: give one")
+    if args.out and not args.work_precision:
+        raise ParameterError("--out DIR is where --work-precision writes its table and figure")
+    default = "1,2,4,8,16" if args.work_precision else "8,4,2,1"
+    multiples = _number_list("--multiples", args.multiples or default, int, "8,4,2,1")
+    if min(multiples) < 1:
         raise ParameterError(f"--multiples {args.multiples!r}: each multiple of dt must be >= 1")
-    result = verify(config, multiples, fmu_dir=args.fmu_dir,
-                    progress=None if args.json else lambda e: print(
-                        f"  {e['algorithm']} ext {e['extrapolation']} H={e['step']:g}: "
-                        f"err ab {e['ab']:.2e}", file=sys.stderr, flush=True))
-    print(format_table(result))
+    tolerances = _number_list("--tolerances", args.tolerances, float, "1e-2,1e-3")
+    if not all(t > 0 for t in tolerances):
+        raise ParameterError(f"--tolerances {args.tolerances!r}: each tolerance must be > 0")
+    estimators = ("richardson", "energy") if args.estimator is None else (args.estimator,)
+    say = None if args.json else lambda text: print(f"  {text}", file=sys.stderr, flush=True)
+    if args.adaptive:
+        result = v.verify_adaptive(config, tolerances, estimators, fmu_dir=args.fmu_dir,
+                                   progress=say and (lambda e: say(
+                                       f"adaptive {e['estimator']} TOL {e['tolerance']:g}: "
+                                       f"estimate {e['estimate']:.2e}, true ab "
+                                       f"{e['true']['ab']:.2e}")))
+        print(v.format_adaptive_table(result))
+    elif args.work_precision:
+        result = v.work_precision(config, multiples, tolerances=tolerances,
+                                  estimators=estimators, fmu_dir=args.fmu_dir,
+                                  progress=say and (lambda r: say(
+                                      f"{r['method']} ext {r['extrapolation']} "
+                                      f"H={r['H_s']} TOL={r['tolerance']}: error "
+                                      f"{r['error']:.2e}, wall {r['wall_s']:.2f} s")))
+        print(v.format_work_precision(result))
+        paths = v.write_work_precision(result, args.out or "work-precision")
+        print("wrote " + ", ".join(map(str, paths)))
+    else:
+        result = v.verify(config, multiples, fmu_dir=args.fmu_dir,
+                          progress=say and (lambda e: say(
+                              f"{e['algorithm']} ext {e['extrapolation']} H={e['step']:g}: "
+                              f"err ab {e['ab']:.2e}")))
+        print(v.format_table(result))
     if args.json:
         print(json.dumps(result))
     return 0
@@ -444,7 +480,22 @@ def build_parser():
 
     p = sub.add_parser("verify", help="coupling error of every scheme against the reference")
     _add_config_args(p, duration=0.5, duration_help="simulated time (s, default 0.5)")
-    p.add_argument("--multiples", default="8,4,2,1", help="H as multiples of dt")
+    p.add_argument("--multiples", help="H as multiples of dt (default 8,4,2,1; "
+                                       "--work-precision: 1,2,4,8,16)")
+    p.add_argument("--adaptive", action="store_true",
+                   help="the adaptive scheme at each of --tolerances: estimated against true "
+                        "error")
+    p.add_argument("--work-precision", action="store_true",
+                   help="error against wall time of every scheme and the adaptive one: "
+                        "table (CSV, markdown) and log-log PNG into --out")
+    p.add_argument("--tolerances", default="1e-2,1e-3,1e-4,1e-5",
+                   help="with --adaptive or --work-precision (default 1e-2,1e-3,1e-4,1e-5)")
+    from .cosim.adaptive import ESTIMATORS
+    p.add_argument("--estimator", choices=ESTIMATORS,
+                   help="with --adaptive or --work-precision: only this one (default both)")
+    p.add_argument("--out", metavar="DIR",
+                   help="--work-precision: folder of work_precision.csv, .md, .png "
+                        "(default work-precision)")
     _add_fmu_dir(p)
     _add_json(p)
 

@@ -114,6 +114,39 @@ def plot_road(params, x, tracks, out):
     return _save(fig, out)
 
 
+def plot_work_precision(result, out):
+    """Work-precision diagram of master.cosim.verify.work_precision's result
+    into ``out`` (PNG): the largest relative error of ab, w1, Ft1 against
+    the reference, over wall time (s), log-log; a line per fixed-step
+    scheme through its H (labelled in multiples of the smallest), a line
+    per adaptive estimator through its tolerances, and the reference
+    solver's wall time. Returns the path."""
+    from matplotlib.figure import Figure
+    fig = Figure(figsize=(9, 6.5), layout="constrained")
+    ax = fig.subplots()
+    groups = {}
+    for row in result["rows"]:
+        groups.setdefault((row["method"], row["extrapolation"]), []).append(row)
+    for k, ((method, order), rows) in enumerate(groups.items()):
+        adaptive = method.startswith("adaptive")
+        label = f"{method}, extrap. {order}"
+        ax.loglog([r["wall_s"] for r in rows], [max(r["error"], 1e-17) for r in rows],
+                  "s-" if adaptive else "o--", color=f"C{k % 10}", lw=2.0 if adaptive else 1.0,
+                  ms=6 if adaptive else 4, label=label)
+        for r in rows:
+            what = f"{r['tolerance']:.0e}" if adaptive else f"{r['H_s'] * 1e3:.3g} ms"
+            if adaptive or r is rows[0] or r is rows[-1]:
+                ax.annotate(what, (r["wall_s"], max(r["error"], 1e-17)), fontsize=6,
+                            xytext=(3, 3), textcoords="offset points")
+    ax.axvline(result["reference"]["wall_s"], color="k", ls=":", lw=1.0,
+               label="reference solver (wall)")
+    ax.set_xlabel("wall time (s)")
+    ax.set_ylabel("largest relative error of ab, w1, Ft1 against the reference")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize="small")
+    return _save(fig, out)
+
+
 def _save(fig, out):
     """Write ``fig`` to ``out`` (PNG); a path that cannot be written is a
     ConfigError naming it."""

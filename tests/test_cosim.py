@@ -126,3 +126,34 @@ def test_adaptive_run_from_the_command_line(fmu_dir, capsys):
         assert main(["run", *small, *args]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and name in err[0], err
+
+
+def test_work_precision_table_and_figure(fmu_dir, tmp_path):
+    from master.cosim.verify import work_precision, write_work_precision
+    from master.results import read_csv
+    cfg = load_config(overrides=ADAPTIVE[:-2] + ["duration=0.05", "run_in=0"])
+    result = work_precision(cfg, multiples=(1, 4), schemes=(("jacobi", 1),),
+                            tolerances=(1e-3,), estimators=("energy",), fmu_dir=fmu_dir)
+    paths = write_work_precision(result, tmp_path / "wp")
+    assert [p.name for p in paths] == ["work_precision.csv", "work_precision.md",
+                                       "work_precision.png"]
+    rows = result["rows"]
+    assert [r["method"] for r in rows] == ["jacobi", "jacobi", "adaptive-energy"]
+    # the coupling error grows with H (second order: about 16 times for 4 dt)
+    assert rows[1]["error"] > 4 * rows[0]["error"] > 0
+    assert paths[2].stat().st_size > 10_000
+    assert "adaptive-energy" in paths[1].read_text()
+
+
+@pytest.mark.parametrize("args,name", [
+    (["--adaptive", "--work-precision"], "give one"),
+    (["--out", "x"], "--out"),
+    (["--adaptive", "--tolerances", "1e-3,x"], "--tolerances"),
+    (["--adaptive", "--tolerances", "0"], "--tolerances"),
+    (["--multiples", "0"], "--multiples"),
+])
+def test_verify_bad_options_are_one_line(args, name, capsys):
+    from master.cli import main
+    assert main(["verify", *args]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and name in err[0], err
