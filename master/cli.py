@@ -282,7 +282,8 @@ def _number_list(option, text, kind, example):
     try:
         values = [kind(v) for v in text.split(",")]
     except ValueError:
-        raise ParameterError(f"{option} {text!r}: give numbers separated by commas, "
+        what = "whole numbers" if kind is int else "numbers"
+        raise ParameterError(f"{option} {text!r}: give {what} separated by commas, "
                              f"e.g. {example}") from None
     if not values:
         raise ParameterError(f"{option} {text!r}: give at least one number")

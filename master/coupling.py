@@ -82,9 +82,11 @@ def consistent_start(vehicle_forces, pavement_surface):
                           f"iterations (tire forces {np.asarray(new)} N)", 0.0)
 
 
-#: the tire forces on a yielding surface (the static tail) are solved to this
-#: (relative, N floor), as the start-up loop
+#: the tire forces on a yielding surface (the static tail) are solved to the
+#: start-up loop's tolerance in at most this many Newton steps
 TIRE_SOLVE_MAX_ITERATIONS = 20
+#: ... or until the change stops halving below this (relative): round-off
+ROUND_OFF_FLOOR = 1e-9
 
 
 class YieldingTires:
@@ -128,11 +130,22 @@ class YieldingTires:
 
         inverse = self._inverse_jacobian(flexibility)
         force = forces(zc) if guess is None else np.asarray(guess, dtype=float)
+        last = np.inf
         for _ in range(TIRE_SOLVE_MAX_ITERATIONS):
             change = inverse @ (forces(zc - flexibility @ force) - force)
             force = force + change
+            size, scale = np.abs(change).max(), np.abs(force).max()
             # start_forces_converged, inline: this runs twice a step
-            if np.abs(change).max() <= INIT_RTOL * np.abs(force).max() + INIT_ATOL_N:
+            if size <= INIT_RTOL * scale + INIT_ATOL_N:
                 return force
-        raise SimulationError(f"the tire forces on the yielding surface did not converge at "
-                              f"t = {t:.6g} s (last change {np.abs(change).max():.3g} N)", t)
+            # at forces far above the tires' (a run on its way to diverging)
+            # round-off sets a floor above that tolerance: stop at it
+            if size > 0.5 * last and size <= ROUND_OFF_FLOOR * scale:
+                return force
+            last = size
+        # the linear tires' Jacobian is only wrong by the tire law's 2 beta1 d,
+        # which is of order one at compressions of tens of metres: a run
+        # that has left physics
+        raise SimulationError(f"diverged at t = {t:.6g} s: the tire forces on the yielding "
+                              f"surface did not converge (forces up to {scale:.3g} N, last "
+                              f"change {size:.3g} N)", t)

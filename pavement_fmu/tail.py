@@ -55,10 +55,19 @@ from .flexibility import retained_strip_flexibility, strip_flexibility
 
 #: the m series of T runs until a_m = TAIL_REACH k, k = (K/D)^(1/4); the rest at
 #: a coincident point, about (k / a_M)^2 / pi of the static deflection, is added
-#: from the series' asymptotic term
-TAIL_REACH = 400.0
+#: from the series' asymptotic term. Measured against Levy's series summed pair
+#: by pair: 3e-7 of R's largest entry at 100 (0.14 s for the paper's four
+#: tracks), 2e-8 at 400 (0.7 s), 6e-6 at 50
+TAIL_REACH = 100.0
 #: the strips n > NN that set the tail's asphalt share q: this many terms
 SHARE_TERMS = 200_000
+#: the tables are built for the tracks rounded to this many decimals of a metre
+#: (a micrometre), the memory for the speeds to this many of a m/s: a track or
+#: a speed that a master extrapolates keeps its tables and fit, and a real
+#: change (a lane change, braking) rebuilds them (0.65 s for the tables on
+#: the paper's plate, a few ms for the fit)
+TRACK_DIGITS = 6
+SPEED_DIGITS = 6
 
 
 def _next_power_of_two(n):
@@ -167,7 +176,10 @@ class StaticTail:
                                    for i, v in enumerate(self._tracks)])
 
     def _ensure(self, y):
-        key = np.asarray(y, dtype=float).tobytes()
+        # to the micrometre: a master's extrapolation of a constant track
+        # (Lagrange weights that sum to 1 up to round-off) must not rebuild
+        y = np.round(np.asarray(y, dtype=float), TRACK_DIGITS)
+        key = y.tobytes()
         if key != self._track_key:
             self._build(y)
             self._track_key = key
@@ -239,12 +251,17 @@ class StaticTail:
                     nu[k, i], weight[k, i] = lam, 0.0
         return nu, weight
 
+    @staticmethod
+    def _memory_key(y, vx):
+        return (np.round(y, TRACK_DIGITS).tobytes()
+                + np.round(np.abs(vx), SPEED_DIGITS).tobytes())
+
     def _memory_coefficients(self):
         """(nu, weight) at the speeds and tracks of the last contact."""
-        key = self.track.tobytes() + self.speed.tobytes()
+        key = self._memory_key(self.track, self.speed)
         if key != self._fit_key:
             self._ensure(self.track)
-            self._memory_fit = self._fit(np.abs(self.speed).tolist())
+            self._memory_fit = self._fit(np.round(np.abs(self.speed), SPEED_DIGITS).tolist())
             self._fit_key = key
         return self._memory_fit
 
@@ -252,7 +269,7 @@ class StaticTail:
         """w_memory (m), shape (4,): the relaxation of the truncated modes.
         The tracks y (m) and speeds vx (m/s) given here serve the next step too."""
         y, vx = np.asarray(y, dtype=float), np.asarray(vx, dtype=float)
-        if y.tobytes() + vx.tobytes() != self._fit_key:
+        if self._memory_key(y, vx) != self._fit_key:
             self.track, self.speed = y.copy(), vx.copy()
         if not self.viscoelastic:
             return np.zeros(4)

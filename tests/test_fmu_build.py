@@ -85,8 +85,10 @@ def test_interface_names_and_direct_dependencies(fmus):
     deps = {u.variable.name: {d.name for d in u.dependencies} for u in veh.outputs}
     assert deps["Ft2"] == {"zc2", "vzc2"} and deps["ab"] == set() and deps["xt1"] == set()
     deps = {u.variable.name: {d.name for d in u.dependencies} for u in pav.outputs}
-    assert deps["w1"] == {"xt1", "yt1"} and deps["vzc1"] == {"xt1", "yt1", "vxt1"}
-    assert "Ft1" not in set().union(*deps.values())
+    # the static tail: w and zc take every tire's force and position, and the
+    # tire's own speed (the tail's memory); vzc does not take the forces
+    assert deps["w1"] == tires("Ft", "xt", "yt") | {"vxt1"}
+    assert deps["zc1"] == deps["w1"] and deps["vzc1"] == {"xt1", "yt1", "vxt1"}
     assert {u.variable.name for u in veh.initialUnknowns} == {u.variable.name
                                                               for u in veh.outputs}
 
@@ -291,7 +293,7 @@ def test_pavement_step_is_the_models_substeps(instance):
     F0 = np.array([3e4, 5e4, 3e4, 5e4])
     inst = instance("pavement").start(SMALL_MODES, inputs={"Ft": F0})
     model.start(F0, x0, y)
-    zc, vzc, w = model.contact(x0, y, np.zeros(4))
+    zc, vzc, w = model.contact(x0, y, np.zeros(4), F0)
     np.testing.assert_array_equal(inst.tires("w"), w)
     H, k = 3 * STEP, 3
     prev = np.array([F0, x0, y, np.zeros(4)])
@@ -305,7 +307,7 @@ def test_pavement_step_is_the_models_substeps(instance):
         for j in range(1, k + 1):
             F, x, yy, vx = (1 - j / k) * prev + (j / k) * new
             model.predict(H / k)
-            zc, vzc, w = model.contact(x, yy, vx)
+            zc, vzc, w = model.contact(x, yy, vx, F)
             model.accept(F, x, yy)
         prev = new
     for name, expected in (("zc", zc), ("vzc", vzc), ("w", w)):
@@ -374,10 +376,14 @@ def test_linear_vehicle_matches_the_closed_form_frequency_response(instance, fre
     np.testing.assert_allclose([s, c], [expected.real, expected.imag], atol=2e-3 * abs(expected))
 
 
-def test_elastic_plate_under_a_point_load_matches_the_double_sine_series(instance):
+@pytest.mark.parametrize("tail", [False, True], ids=["modes", "with-tail"])
+def test_elastic_plate_under_a_point_load_matches_the_double_sine_series(instance, tail):
+    """Without the tail: the 8 x 8 double sine series (closed form). With it:
+    the exact static deflection, Levy's single series summed to round-off
+    (pavement_fmu.flexibility.static_flexibility), whatever the truncation."""
     L, B, N, P = 20.0, 8.0, 8, 5e4
     params = dict(L=L, B=B, NM=N, NN=N, viscoelastic=False, beta5=0.0, beta6=0.0, beta7=0.0,
-                  A_r=0.0)
+                  A_r=0.0, static_tail=tail)
     x = np.array([7.3, 12.4, 3.3, 15.0])
     y = np.array([3.1, 5.7, 1.9, 6.6])
     force = np.array([P, 0.0, 0.0, 0.0])
@@ -392,13 +398,19 @@ def test_elastic_plate_under_a_point_load_matches_the_double_sine_series(instanc
     load = np.outer(np.sin(a * x[0]), np.sin(b * y[0]))
     shapes = np.sin(np.outer(x, a))[:, :, None] * np.sin(np.outer(y, b))[:, None, :]
     expected = (4 * P / (L * B) * load[None] * shapes / (D * k4 + defaults.K)).sum(axis=(1, 2))
+    rtol, atol = 1e-9, 0.0
+    if tail:
+        from pavement_fmu.flexibility import static_flexibility
+        expected = static_flexibility(D, defaults.K, L, B, x, y)[:, 0] * P
+        # the tail's table: 3e-7 of its largest entry (pavement_fmu/tail.py)
+        rtol, atol = 1e-6, 1e-6 * np.abs(expected).max()
 
-    np.testing.assert_allclose(inst.tires("w"), expected, rtol=1e-9)
-    np.testing.assert_allclose(inst.tires("zc"), -expected, rtol=1e-9)
+    np.testing.assert_allclose(inst.tires("w"), expected, rtol=rtol, atol=atol)
+    np.testing.assert_allclose(inst.tires("zc"), -expected, rtol=rtol, atol=atol)
     H = 0.01
     for n in range(20):                        # the load stays: the plate stays at rest
         inst.fmu.doStep(n * H, H)
-    np.testing.assert_allclose(inst.tires("w"), expected, rtol=1e-9)
+    np.testing.assert_allclose(inst.tires("w"), expected, rtol=rtol, atol=atol)
     np.testing.assert_allclose(inst.tires("vzc"), 0.0, atol=1e-12 * abs(expected[0]))
 
 

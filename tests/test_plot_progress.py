@@ -73,7 +73,10 @@ def test_plot_refuses_what_is_not_a_result_in_one_line(tmp_path, content, said):
 
 @pytest.mark.fmu
 def test_compare_out_writes_both_histories_and_their_overlay(tmp_path, fmu_dir):
-    done = vrcosim("compare", *SMALL, "--fmu-dir", str(fmu_dir), "--out", "both", cwd=tmp_path)
+    # at the step the bound below was set at (a zero-order hold's coupling
+    # error is first order in H = dt: 1.7e-2 of max |ab| at 0.25 ms)
+    done = vrcosim("compare", *SMALL, "--set", "dt=1.25e-4", "--fmu-dir", str(fmu_dir),
+                   "--out", "both", cwd=tmp_path)
     assert done.returncode == 0, done.stderr
     ref, cos = read_csv(tmp_path / "both/reference.csv"), read_csv(tmp_path / "both/cosim.csv")
     assert len(ref) == len(cos) and np.array_equal(ref["time"], cos["time"])

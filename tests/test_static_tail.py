@@ -155,3 +155,19 @@ def test_tail_adds_a_loop_gain_of_about_a_thousandth():
     point = 1.0 / (8.0 * np.sqrt(s.bending_stiffness * pav.params.K))
     assert np.all((gain > 0.1 * kt * point) & (gain < 0.2 * kt * point))
     assert 5e-4 < gain.max() < 5e-3
+
+
+@pytest.mark.fmu
+def test_pavement_fmu_declares_that_the_forces_feed_through_to_the_surface(fmus):
+    """With the tail, zc_i and w_i depend on every Ft_j at the same instant:
+    the model structure says so (an FMI master that orders its calls by the
+    declared dependencies must see the loop); vzc_i does not."""
+    from fmpy import read_model_description
+    md = read_model_description(str(fmus["pavement"]))
+    name_of = {i + 1: v.name for i, v in enumerate(md.modelVariables)}
+    deps = {u.variable.name: {name_of[d] if isinstance(d, int) else d.name
+                              for d in (u.dependencies or [])} for u in md.outputs}
+    forces = {f"Ft{j}" for j in (1, 2, 3, 4)}
+    for i in (1, 2, 3, 4):
+        assert forces <= deps[f"zc{i}"] and forces <= deps[f"w{i}"]
+        assert not forces & deps[f"vzc{i}"]

@@ -133,9 +133,10 @@ REASONS = dict(
     viscoelastic="The hereditary term's share depends on the Burgers mapping and on the "
                  "time the asphalt has to relax within the measuring window.",
 )
-QUICK_CAVEAT = ("Quick setting: the truncated mode set under-resolves the deflection basin "
-                "(see the baseline table); rerun the full report before relying on an MZr "
-                "verdict.")
+QUICK_CAVEAT = ("Quick setting: 365 x 15 modes (c = 1) with the static tail put MZr about "
+                "1 % below the baseline's, and the window [0.5, 1.5] s holds only 4.35 "
+                "road periods; rerun the full report before relying on a verdict that sits "
+                "near a threshold.")
 
 
 # -- numbers -------------------------------------------------------------------
