@@ -215,15 +215,17 @@ def test_no_memory_error_in_the_fmu_at_exit_under_valgrind(valgrind, fmi_host, f
     it); this finds the write itself. Checked against a build without the
     release: one record, that one. The defect is in pythonfmu's binary,
     the same in both FMUs; the pavement is the FMU whose runs aborted, and
-    one FMU is enough at about a minute and a half under valgrind. The
-    static tail is off: its tables (an FFT of 2^19 points per pair of
-    tracks) took another minute and a half under valgrind and are plain
-    numpy, not the exit path."""
+    one FMU is enough. The fused kernel and the static tail are off: the
+    write is pythonfmu's, at exit, whatever the model does (the numba kernels
+    only change the heap layout, hence the odds of the abort), and compiling
+    the kernels under valgrind took most of the 2.5 minutes the test took
+    with them."""
     name, model = "pavement", "Pavement"
     log = tmp_path / "valgrind.log"
     refs = {v.name: v.valueReference
             for v in read_model_description(str(fmus[name])).modelVariables}
-    args = host_arguments(fmus[name], name) + [f"b:{refs['static_tail']}=0"]
+    args = host_arguments(fmus[name], name) + [f"b:{refs['static_tail']}=0",
+                                               f"b:{refs['fast_kernel']}=0"]
     done = subprocess.run([valgrind, "--num-callers=30", f"--log-file={log}", str(fmi_host),
                            str(unzipped[name]), model, "5", repr(STEP), *args],
                           env=CLEAN_ENV, capture_output=True, text=True, timeout=HANG_TIMEOUT_S)
