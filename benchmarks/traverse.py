@@ -24,6 +24,7 @@ timed test; on a shared machine they are noisy (load average printed).
 """
 import argparse
 import json
+import math
 import os
 import platform
 import subprocess
@@ -38,12 +39,15 @@ DEFAULT_MODES = "729x29"
 AGAINST_MODES = "1823x73"
 
 
-def traverse_overrides(base, margin):
+def traverse_overrides(base, margin, dt=None):
     """x0 and duration (flat overrides) for the crossing with ``margin`` (m)
     between the outermost tires and the plate's edges."""
     v, p = base.vehicle, base.pavement
     x0 = margin + v.l2
     duration = (p.L - 2.0 * margin - v.l1 - v.l2) / v.v
+    if dt is not None:
+        # a whole number of steps (master.config.step_count refuses the rest)
+        duration = round(math.floor(duration / dt + 1e-9) * dt, 9)
     return {"x0": x0, "duration": duration}
 
 
@@ -113,7 +117,7 @@ def main(argv=None):
         print(f"modes(target={args.target}): NM x NN = {nm} x {nn} (c = {found['cutoff']}, "
               f"MZr {found['MZr']:.5f} mm, converged ~ {found['converged']:.5f} mm)")
     overrides = dict(NM=nm, NN=nn, dt=args.dt, integrator=args.integrator,
-                     **traverse_overrides(base, args.margin))
+                     **traverse_overrides(base, args.margin, args.dt))
     overrides = args.set + [f"{k}={v!r}" for k, v in overrides.items()]
     cfg = load_config(overrides=overrides)
     steps = int(round(cfg.simulation.duration / cfg.simulation.dt))

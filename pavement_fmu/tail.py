@@ -119,7 +119,10 @@ class StaticTail:
                 self.share, p.E1, b["A"], b["alpha"], b["B"], b["beta"])
         self._tracks = None
         self._track_key = None
+        self._raw_track = None
+        self._raw_memory = None
         self._fit_key = None
+        self._fit_source = None
         self._memory_fit = None
         #: tracks (y, m) and speeds (m/s) of the last contact
         self.track = np.zeros(4)
@@ -169,16 +172,21 @@ class StaticTail:
             self.tables[k, :half + 1] = T
             self.tables[k, half + 1] = T[half - 1]          # T is even about L
         self._tracks = tuple(float(v) for v in y)
-        self._fit_key = None
+        self._fit_key = self._fit_source = None
         #: R_ii away from the edges (m/N): T(0) less the image's constant
         self._interior = np.array([self.tables[self._pair_of[i, i], 0]
                                    + self.strips[(v, v)][1] / (2.0 * self.L)
                                    for i, v in enumerate(self._tracks)])
 
     def _ensure(self, y):
+        y = np.asarray(y, dtype=float)
+        raw = y.tobytes()
+        if raw == self._raw_track:          # the same bytes as last time: nothing to do
+            return
+        self._raw_track = raw
         # to the micrometre: a master's extrapolation of a constant track
         # (Lagrange weights that sum to 1 up to round-off) must not rebuild
-        y = np.round(np.asarray(y, dtype=float), TRACK_DIGITS)
+        y = np.round(y, TRACK_DIGITS)
         key = y.tobytes()
         if key != self._track_key:
             self._build(y)
@@ -258,7 +266,10 @@ class StaticTail:
 
     def _memory_coefficients(self):
         """(nu, weight) at the speeds and tracks of the last contact."""
+        if self._memory_fit is not None and self._fit_source is self.speed:
+            return self._memory_fit
         key = self._memory_key(self.track, self.speed)
+        self._fit_source = self.speed
         if key != self._fit_key:
             self._ensure(self.track)
             self._memory_fit = self._fit(np.round(np.abs(self.speed), SPEED_DIGITS).tolist())
@@ -269,8 +280,11 @@ class StaticTail:
         """w_memory (m), shape (4,): the relaxation of the truncated modes.
         The tracks y (m) and speeds vx (m/s) given here serve the next step too."""
         y, vx = np.asarray(y, dtype=float), np.asarray(vx, dtype=float)
-        if self._memory_key(y, vx) != self._fit_key:
-            self.track, self.speed = y.copy(), vx.copy()
+        raw = y.tobytes() + vx.tobytes()
+        if raw != self._raw_memory:
+            self._raw_memory = raw
+            if self._memory_key(y, vx) != self._fit_key:
+                self.track, self.speed = y.copy(), vx.copy()
         if not self.viscoelastic:
             return np.zeros(4)
         nu, weight = self._memory_coefficients()
@@ -285,6 +299,7 @@ class StaticTail:
         self.force = np.array(force, dtype=float)
         self.slope = np.zeros(4)
         self.track = np.array(y, dtype=float)
+        self._fit_source = self._raw_memory = None
         self._dt = 0.0                      # the step being taken (s)
 
     def predict(self, dt):
@@ -317,6 +332,7 @@ class StaticTail:
     def set_state(self, state):
         self.Y = np.array(state["memory"], dtype=float).reshape(2, 4)
         self._dt = 0.0
+        self._fit_source = self._raw_memory = None
         self.force, self.slope, self.track, self.speed = (
             np.array(state[k], dtype=float).reshape(4)
             for k in ("force", "slope", "track", "speed"))
