@@ -20,8 +20,11 @@ SHORT = ["NM=40", "NN=8", "preroll=2", "duration=0.3", "run_in=0"]
 @pytest.fixture(scope="module")
 def result(fmu_dir):
     schemes = (("jacobi", 0), ("jacobi", 1), ("gauss-seidel", 0), ("gauss-seidel", 1))
-    return verify(load_config(overrides=SHORT), multiples=(8, 4, 2), schemes=schemes,
-                  fmu_dir=fmu_dir)
+    config = load_config(overrides=SHORT)
+    # the orders below hold with the static tail, whose forces feed through
+    # to the pavement's outputs (docs/MODEL.md section 10.3)
+    assert config.pavement.static_tail
+    return verify(config, multiples=(8, 4, 2), schemes=schemes, fmu_dir=fmu_dir)
 
 
 def orders(result, algorithm, extrapolation):
