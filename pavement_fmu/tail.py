@@ -96,7 +96,7 @@ class StaticTail:
         Its parameters, section, mode counts and Burgers constants.
 
     The kernel tables are built for the tires' tracks (y) when they are first
-    asked for, and again if the tracks change (about a second on the paper's
+    asked for, and again if the tracks change (0.14 s on the paper's
     plate). State: Y (2 rates x 4 tires, N s), the force of the last step and
     the tracks and speeds of the last contact.
     """
