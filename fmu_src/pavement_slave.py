@@ -46,7 +46,8 @@ def _feedthrough():
     deps = {}
     for i, phase in enumerate(PHASE_TIRE):
         surface = (xt[i], yt[i]) + ((xt[phase - 1],) if phase != i + 1 else ())
-        deflection = tuple(dict.fromkeys(tail + (vxt[i],)))
+        deflection = tail + (vxt[i],)
+        # the surface's inputs are among the deflection's but paper_phase's
         deps[f"zc{i + 1}"] = tuple(dict.fromkeys(surface + deflection))
         deps[f"vzc{i + 1}"] = surface + (vxt[i],)
         deps[f"w{i + 1}"] = deflection

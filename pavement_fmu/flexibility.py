@@ -77,6 +77,15 @@ def retained_strip_flexibility(D, K, a, NN, y, eta, B):
     return (weights / (D * (np.asarray(a, float)[:, None] ** 2 + b ** 2) ** 2 + K)).sum(axis=1)
 
 
+def coincident_rest(D, L, count):
+    """What the m series of the flexibility leaves out beyond m = count where
+    load and point coincide (m/N): its terms (2/L) sin^2(a x) / (4 D a^3),
+    sin^2 by its mean 1/2, summed over m > count by Euler-Maclaurin."""
+    rest_of_inverse_cubes = 1.0 / (2.0 * count ** 2) - 1.0 / (2.0 * count ** 3) \
+        + 1.0 / (4.0 * count ** 4)
+    return (1.0 / L) * (L / np.pi) ** 3 * rest_of_inverse_cubes / (4.0 * D)
+
+
 def static_flexibility(D, K, L, B, x, y, xi=None, eta=None, reach=REACH):
     """Deflection at (x_i, y_i) under a unit load at (xi_j, eta_j), m/N.
 
@@ -116,12 +125,7 @@ def static_flexibility(D, K, L, B, x, y, xi=None, eta=None, reach=REACH):
             for j in range(xi.size):
                 strip = strip_flexibility(D, K, a, y[i], eta[j], B)
                 R[i, j] += (2.0 / L) * np.dot(sx[:, i] * sxi[:, j], strip)
-    # the rest of the series where load and point coincide: terms
-    # (2/L) sin^2(a x) / (4 D a^3), sin^2 by its mean 1/2
-    rest_of_inverse_cubes = 1.0 / (2.0 * count ** 2) - 1.0 / (2.0 * count ** 3) \
-        + 1.0 / (4.0 * count ** 4)
-    rest = (1.0 / L) * (L / np.pi) ** 3 * rest_of_inverse_cubes / (4.0 * D)
-    R += rest * (np.equal.outer(x, xi) & np.equal.outer(y, eta))
+    R += coincident_rest(D, L, count) * (np.equal.outer(x, xi) & np.equal.outer(y, eta))
     return R
 
 

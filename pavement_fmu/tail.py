@@ -51,7 +51,7 @@ enter the tire damper only through dF/dt).
 """
 import numpy as np
 
-from .flexibility import retained_strip_flexibility, strip_flexibility
+from .flexibility import coincident_rest, retained_strip_flexibility, strip_flexibility
 
 #: the m series of T runs until a_m = TAIL_REACH k, k = (K/D)^(1/4); the rest at
 #: a coincident point, about (k / a_M)^2 / pi of the static deflection, is added
@@ -102,7 +102,7 @@ class StaticTail:
     """
 
     def __init__(self, pavement):
-        p = self.params = pavement.params
+        p = pavement.params
         s = pavement.section
         self.D, self.K = s.bending_stiffness, p.K
         self.L, self.B, self.NM, self.NN = p.L, p.B, p.NM, p.NN
@@ -122,12 +122,11 @@ class StaticTail:
         self._raw_track = None
         self._raw_memory = None
         self._fit_key = None
-        self._fit_source = None
         self._memory_fit = None
         #: tracks (y, m) and speeds (m/s) of the last contact
         self.track = np.zeros(4)
         self.speed = np.zeros(4)
-        self._step = (None, None)
+        self._step = None                   # (dt, decay, held, ramp) of the last step
         self.start(np.zeros(4), self.track)
 
     # -- the kernel ---------------------------------------------------------------
@@ -156,11 +155,8 @@ class StaticTail:
         self.tables = np.empty((len(pairs), half + 2))
         self.strips = {}
         padded = np.zeros(self.size)
-        # the rest of the series at a coincident point: terms 1/(4 D a^3) (m^2/N)
-        # (sin^2(b y) has mean 1/2 over the strip, the same as in static_flexibility)
         M = self.count
-        rest = (self.L / np.pi) ** 3 / (4.0 * self.D) * (
-            1.0 / (2.0 * M ** 2) - 1.0 / (2.0 * M ** 3) + 1.0 / (4.0 * M ** 4)) / self.L
+        rest = coincident_rest(self.D, self.L, M)
         for k, (a, b) in enumerate(pairs):
             S = self._strip_tail(self.wavenumbers, a, b)
             if a == b:
@@ -172,7 +168,12 @@ class StaticTail:
             self.tables[k, :half + 1] = T
             self.tables[k, half + 1] = T[half - 1]          # T is even about L
         self._tracks = tuple(float(v) for v in y)
-        self._fit_key = self._fit_source = None
+        self._flat = self.tables.ravel()
+        #: flat offset of each tire pair's row in the tables
+        self._row = self._pair_of * self.tables.shape[1]
+        self._flexibility = (None, None)
+        self._direct = (None, None)
+        self._memory_fit = None
         #: R_ii away from the edges (m/N): T(0) less the image's constant
         self._interior = np.array([self.tables[self._pair_of[i, i], 0]
                                    + self.strips[(v, v)][1] / (2.0 * self.L)
@@ -191,17 +192,6 @@ class StaticTail:
         if key != self._track_key:
             self._build(y)
             self._track_key = key
-            stride = self.tables.shape[1]
-            self._flat = self.tables.ravel()
-            #: flat offset of each tire pair's row in the tables
-            self._row = self._pair_of * stride
-            self._flexibility = (None, None)
-            self._direct = (None, None)
-
-    def kernel(self, pair, d):
-        """T of pair ``pair`` (indices into the tables) at offsets d (m), linear
-        between grid points."""
-        return self._lookup(np.asarray(pair) * self.tables.shape[1], d)
 
     def _lookup(self, row, d):
         """T at offsets d (m) in the rows starting at flat offsets ``row``."""
@@ -265,16 +255,22 @@ class StaticTail:
                 + np.round(np.abs(vx), SPEED_DIGITS).tobytes())
 
     def _memory_coefficients(self):
-        """(nu, weight) at the speeds and tracks of the last contact."""
-        if self._memory_fit is not None and self._fit_source is self.speed:
-            return self._memory_fit
-        key = self._memory_key(self.track, self.speed)
-        self._fit_source = self.speed
-        if key != self._fit_key:
+        """(nu, weight) at the speeds and tracks of the last contact; fitted
+        again only after they changed (memory, start, set_state) or the
+        tables were rebuilt."""
+        if self._memory_fit is None:
             self._ensure(self.track)
             self._memory_fit = self._fit(np.round(np.abs(self.speed), SPEED_DIGITS).tolist())
-            self._fit_key = key
+            self._fit_key = self._memory_key(self.track, self.speed)
+            self._step = None
         return self._memory_fit
+
+    def _use(self, track, speed):
+        """The tracks (m) and speeds (m/s) the memory is fitted for; a new fit
+        only when they differ from the last fit's at its rounding."""
+        self.track, self.speed = track, speed
+        if self._memory_key(track, speed) != self._fit_key:
+            self._memory_fit = None
 
     def memory(self, x, y, vx):
         """w_memory (m), shape (4,): the relaxation of the truncated modes.
@@ -283,8 +279,7 @@ class StaticTail:
         raw = y.tobytes() + vx.tobytes()
         if raw != self._raw_memory:
             self._raw_memory = raw
-            if self._memory_key(y, vx) != self._fit_key:
-                self.track, self.speed = y.copy(), vx.copy()
+            self._use(y.copy(), vx.copy())
         if not self.viscoelastic:
             return np.zeros(4)
         nu, weight = self._memory_coefficients()
@@ -298,8 +293,8 @@ class StaticTail:
         self.Y = np.zeros((2, 4))
         self.force = np.array(force, dtype=float)
         self.slope = np.zeros(4)
-        self.track = np.array(y, dtype=float)
-        self._fit_source = self._raw_memory = None
+        self._raw_memory = None
+        self._use(np.array(y, dtype=float), self.speed)
         self._dt = 0.0                      # the step being taken (s)
 
     def predict(self, dt):
@@ -309,13 +304,13 @@ class StaticTail:
         of the last contact."""
         if not self.viscoelastic:
             return
-        fit = self._memory_coefficients()
-        if self._step[:2] != (dt, id(fit)):
-            nu = fit[0]
+        nu, _ = self._memory_coefficients()
+        # a new fit clears the step's coefficients
+        if self._step is None or self._step[0] != dt:
             decay = np.exp(-nu * dt)
             held = (1.0 - decay) / nu
-            self._step = (dt, id(fit), decay, held, (dt - held) / nu)
-        decay, held, ramp = self._step[2:]
+            self._step = (dt, decay, held, (dt - held) / nu)
+        decay, held, ramp = self._step[1:]
         self.Y = decay * self.Y + held * self.force + ramp * self.slope
         self._dt = dt
 
@@ -332,7 +327,8 @@ class StaticTail:
     def set_state(self, state):
         self.Y = np.array(state["memory"], dtype=float).reshape(2, 4)
         self._dt = 0.0
-        self._fit_source = self._raw_memory = None
-        self.force, self.slope, self.track, self.speed = (
+        self._raw_memory = None
+        self.force, self.slope, track, speed = (
             np.array(state[k], dtype=float).reshape(4)
             for k in ("force", "slope", "track", "speed"))
+        self._use(track, speed)
