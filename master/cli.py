@@ -234,18 +234,26 @@ def cmd_run(args):
     return _report_unwritten_rows(write_failure) if write_failure else 0
 
 
+def _output_folder(path, writes):
+    """The folder ``--out`` names, created; a path that is there and is not a
+    folder is one ConfigError, raised before any run (``writes``: what goes
+    into it, for the message)."""
+    from pathlib import Path
+    folder = Path(path)
+    if folder.exists() and not folder.is_dir():
+        raise ConfigError(f"--out {folder}: not a folder ({writes} into it)")
+    folder.mkdir(parents=True, exist_ok=True)
+    return folder
+
+
 def cmd_compare(args):
     from .cosim.run import run_cosim
     from .reference import run_reference
     config = _config(args)
     paths = {}
     if args.out:
-        from pathlib import Path
-        folder = Path(args.out)
-        if folder.exists() and not folder.is_dir():
-            raise ConfigError(f"--out {folder}: not a folder (compare writes reference.csv, "
-                              f"cosim.csv and compare.png into it)")
-        folder.mkdir(parents=True, exist_ok=True)
+        folder = _output_folder(args.out, "compare writes reference.csv, cosim.csv and "
+                                          "compare.png")
         paths = {name: folder / f"{name}.csv" for name in ("reference", "cosim")}
     ref, failure = _recorded_run(
         paths.get("reference"),
@@ -307,6 +315,10 @@ def cmd_verify(args):
     if not all(t > 0 for t in tolerances):
         raise ParameterError(f"--tolerances {args.tolerances!r}: each tolerance must be > 0")
     estimators = ("richardson", "energy") if args.estimator is None else (args.estimator,)
+    if args.work_precision:
+        # checked before the study, which takes many runs
+        folder = _output_folder(args.out or "work-precision", "--work-precision writes "
+                                "work_precision.csv, .md and .png")
     say = None if args.json else lambda text: print(f"  {text}", file=sys.stderr, flush=True)
     if args.adaptive:
         result = v.verify_adaptive(config, tolerances, estimators, fmu_dir=args.fmu_dir,
@@ -323,7 +335,7 @@ def cmd_verify(args):
                                       f"H={r['H_s']} TOL={r['tolerance']}: error "
                                       f"{r['error']:.2e}, wall {r['wall_s']:.2f} s")))
         print(v.format_work_precision(result))
-        paths = v.write_work_precision(result, args.out or "work-precision")
+        paths = v.write_work_precision(result, folder)
         print("wrote " + ", ".join(map(str, paths)))
     else:
         result = v.verify(config, multiples, fmu_dir=args.fmu_dir,

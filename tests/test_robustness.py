@@ -415,6 +415,19 @@ def test_verify_bad_multiples_is_one_line(tmp_path, multiples, culprit):
         culprit in lines[0], proc.stderr
 
 
+def test_work_precision_out_that_is_a_file_stops_before_any_run(tmp_path):
+    """The study takes dozens of runs: a --out that cannot be its folder is
+    refused first, in one line, not after the runs."""
+    (tmp_path / "file").write_text("")
+    proc = vrcosim("verify", "--work-precision", "--out", "file", "--set", "preroll=0",
+                   "--duration", "0.2", cwd=tmp_path)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("vrcosim: error: --out file: not a folder"), \
+        proc.stderr
+    assert not proc.stdout
+
+
 # -- properties of the models (reference solver, few modes) --------------------------------------
 def _scaled(default, low=0.5, high=2.0):
     return st.floats(low * default, high * default)

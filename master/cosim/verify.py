@@ -203,14 +203,12 @@ def format_work_precision(result):
 
 def write_work_precision(result, out_dir):
     """work_precision.csv, work_precision.md and work_precision.png (error
-    against wall time, log-log) into ``out_dir`` (created); returns the paths."""
+    against wall time, log-log) into the folder ``out_dir`` (created if
+    missing; the command line checks it before the study); returns the paths."""
     import csv
     from pathlib import Path
-    from vrcommon.errors import ConfigError
     from ..plot import plot_work_precision
     folder = Path(out_dir)
-    if folder.exists() and not folder.is_dir():
-        raise ConfigError(f"--out {folder}: not a folder")
     folder.mkdir(parents=True, exist_ok=True)
     paths = [folder / f"work_precision.{ext}" for ext in ("csv", "md", "png")]
     with open(paths[0], "w", newline="") as fh:
