@@ -76,7 +76,7 @@ BASE_UNITS = {
 class StepParams:
     #: default: master/data/paper.toml's simulation.dt (tests/test_fmu_build.py
     #: keeps the two equal; the FMUs do not carry master)
-    step: float = spec(2.5e-4, "s", "internal integration step; a communication step H is "
+    step: float = spec(5e-4, "s", "internal integration step; a communication step H is "
                        "taken in ceil(H/step) equal sub-steps", low=0.0, low_open=True)
 
     def __post_init__(self):

@@ -18,7 +18,7 @@ PAPER_CONFIG = Path(__file__).parent / "data" / "paper.toml"
 
 @dataclass(frozen=True)
 class SimulationParams:
-    dt: float = spec(2.5e-4, "s", "time step of the reference solver (the default "
+    dt: float = spec(5e-4, "s", "time step of the reference solver (the default "
                      "communication step of the co-simulation)", low=0.0, low_open=True)
     duration: float = spec(4.0, "s", "simulated time", low=0.0, low_open=True)
     run_in: float = spec(0.5, "s", "MA1 and MZr are taken over [run_in, duration]", low=0.0)

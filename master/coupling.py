@@ -93,59 +93,56 @@ class YieldingTires:
     """Tire forces on the pavement (N) when the surface under the tires gives
     way to them (the static tail): F = vehicle force at the surface zc - R F.
 
-    Newton with the linear tires' Jacobian I + diag(kt) R (the loop gain
-    kt R_ii is about 1e-3). Its inverse is kept while R moves by less than
-    ``JACOBIAN_REUSE`` of its size (R changes only near the plate's edges),
-    which slows the convergence by a factor of that order only; from the last
-    step's forces, two evaluations of the tire law are the rule.
+    Newton on F - f(zc - R F) = 0 with its Jacobian I + diag(k) R, k the
+    tires' tangent stiffness (eq. 1's derivative) at the first iterate, taken
+    once per call (the loop gain k R_ii is about 1e-3, so that Jacobian is
+    right to about 1e-3 times the relative change of k over the step). From
+    the last step's forces one Newton step reaches round-off: two
+    evaluations of the tire law, and the second is the one the vehicle keeps.
     """
-
-    #: R may move this much (relative to its largest entry) before the Jacobian is renewed
-    JACOBIAN_REUSE = 1e-3
 
     def __init__(self, vehicle):
         self.vehicle = vehicle
-        self._flexibility = None
-        self._inverse = None
-
-    def _inverse_jacobian(self, flexibility):
-        diagonal = np.diagonal(flexibility)
-        kept = self._flexibility
-        # R changes through its image terms, which move the diagonal first
-        if kept is None or np.abs(diagonal - kept).max() > self.JACOBIAN_REUSE * kept.max():
-            self._flexibility = diagonal.copy()
-            self._inverse = np.linalg.inv(np.eye(len(flexibility))
-                                          + self.vehicle.kt[:, None] * flexibility)
-        return self._inverse
+        self._eye = np.eye(len(vehicle.kt))
 
     def solve(self, zc, vzc, flexibility, guess=None, t=0.0):
-        """F (N), shape (4,): zc, vzc the surface (m, up) and its rate (m/s)
-        without the yielding, flexibility R (m/N) shape (4, 4), guess a first
-        estimate of F (default: the forces on the unyielding surface); the
-        vehicle's predicted state is used."""
+        """(surface, dynamic): the surface zc - R F (m, up) under the forces F
+        it yields to, and the vehicle's dynamic tire forces there (N; with
+        the static wheel loads when the vehicle outputs them, they are F to
+        the start-up loop's tolerance). zc, vzc the surface (m, up) and its
+        rate (m/s) without the yielding, flexibility R (m/N) shape (4, 4),
+        guess a first estimate of F (default: the forces on the unyielding
+        surface); the vehicle's predicted state is used."""
         vehicle = self.vehicle
-
-        def forces(surface):
-            return vehicle.output_forces(vehicle.tire_forces(surface, vzc))
-
-        inverse = self._inverse_jacobian(flexibility)
-        force = forces(zc) if guess is None else np.asarray(guess, dtype=float)
+        force = None if guess is None else np.asarray(guess, dtype=float)
+        surface = zc
+        inverse = None
         last = np.inf
         for _ in range(TIRE_SOLVE_MAX_ITERATIONS):
-            change = inverse @ (forces(zc - flexibility @ force) - force)
-            force = force + change
-            size, scale = np.abs(change).max(), np.abs(force).max()
+            if force is not None:
+                surface = zc - flexibility @ force
+            dynamic = vehicle.tire_forces(surface, vzc)
+            new = vehicle.output_forces(dynamic)
+            if force is None:
+                force = new
+                continue
+            residual = new - force
             # start_forces_converged, inline: this runs twice a step
+            size, scale = np.abs(residual).max(), np.abs(new).max()
             if size <= INIT_RTOL * scale + INIT_ATOL_N:
-                return force
+                return surface, dynamic
             # at forces far above the tires' (a run on its way to diverging)
             # round-off sets a floor above that tolerance: stop at it
             if size > 0.5 * last and size <= ROUND_OFF_FLOOR * scale:
-                return force
+                return surface, dynamic
             last = size
-        # the linear tires' Jacobian is only wrong by the tire law's 2 beta1 d,
-        # which is of order one at compressions of tens of metres: a run
-        # that has left physics
+            if inverse is None:
+                stiffness = vehicle.tire_stiffness(surface)
+                inverse = np.linalg.inv(self._eye + stiffness[:, None] * flexibility)
+            force = force + inverse @ residual
+        # a Jacobian taken once is only wrong by the change of the tangent
+        # stiffness over the iterations, of order one at compressions of tens
+        # of metres: a run that has left physics
         raise SimulationError(f"diverged at t = {t:.6g} s: the tire forces on the yielding "
                               f"surface did not converge (forces up to {scale:.3g} N, last "
                               f"change {size:.3g} N)", t)

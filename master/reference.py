@@ -104,12 +104,12 @@ class ReferenceSolver:
         x, y, vx = veh.contact_positions(self.t)
         self.zc, vzc, self.w = pav.contact(x, y, vx)
         flexibility = pav.contact_flexibility(x, y)
+        dynamic = None
         if flexibility is not None:
             # the static tail: the surface yields to the forces of this instant
-            shift = flexibility @ self.tires.solve(self.zc, vzc, flexibility, self.force,
-                                                   self.t)
-            self.zc, self.w = self.zc - shift, self.w + shift
-        self.force = veh.output_forces(veh.accept(self.zc, vzc))
+            surface, dynamic = self.tires.solve(self.zc, vzc, flexibility, self.force, self.t)
+            self.zc, self.w = surface, self.w + (self.zc - surface)
+        self.force = veh.output_forces(veh.accept(self.zc, vzc, dynamic))
         pav.accept(self.force, x, y)
         if not (np.isfinite(self.force).all() and np.isfinite(veh.state.a).all()):
             raise SimulationError(f"reference solver diverged at t = {self.t:.6g} s", self.t)

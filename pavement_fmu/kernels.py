@@ -393,6 +393,8 @@ class FusedModes:
         self._constants = np.array(pavement.coefficient_constants, dtype=float)
         self._contact_cache = (None, None)
         self._propagator = (None, None)
+        #: ((dt, first step), the pass's step scalars)
+        self._step_scalars = (None, None)
         self._dt = None            # a predict not yet run
         self._load = None          # (F_s sx_s, sy) of an accept not yet completed
         self._predicted = False    # the pass ran, its accept has not come
@@ -465,39 +467,47 @@ class FusedModes:
             self._propagator = (dt, np.ascontiguousarray(P[[0, 1, 2, 3, 7]].transpose(1, 0, 2)))
         return self._propagator[1]
 
+    def _scalars(self, dt, first):
+        """The STEP_SCALARS of a pass of ``dt`` (s), the first step or not."""
+        pav = self.pav
+        visco = pav.params.viscoelastic
+        # (X stays 0 and X1 + X2 = 0.0, the numpy path's hereditary force,
+        # with keep = 1 and gains 0 for an elastic asphalt)
+        if pav.exponential:
+            E, W0, W1 = (np.ravel(c) for c in pav.internal_exact_coefficients(dt)) if visco \
+                else (np.ones(2), np.zeros(2), np.zeros(2))
+            # the scalars of oscillator_propagator's identities, the same expressions
+            inverse_mass = 1.0 / pav.modal_mass
+            step = [0.0 if first else 1.0, E[0], W0[0], W1[0], E[1], W0[1], W1[1],
+                    inverse_mass, pav.modal_damping * inverse_mass, 0.0, 0.0]
+        else:
+            keep, gain = (np.ravel(c) for c in pav.internal_rk4_coefficients(dt)) if visco else \
+                (np.ones(2), np.zeros(2))
+            # the weights of ZhaiState.predict
+            step = [pav.modal_damping, pav.inverse_mass, dt,
+                    *zhai_weights(dt, *pav.zhai_parameters, first=first),
+                    keep[0], gain[0], keep[1], gain[1]]
+        return np.array(step)
+
     def _run(self, contact):
         """The pass of the pending predict, its contact (or none) in it."""
         pav = self.pav
         dt, self._dt = self._dt, None
         pending = self._load is not None
         fsx, sy = self._load if pending else (self._zero_x, self._zero_y)
-        visco = pav.params.viscoelastic
-        # (X stays 0 and X1 + X2 = 0.0, the numpy path's hereditary force,
-        # with keep = 1 and gains 0 for an elastic asphalt)
         if contact is None:
             contact = (self._zero_x, self._no_tires, 0, self._zero_y, self._no_tires)
         if self.threads > 1:
             numba.set_num_threads(self.threads)
         first = self.steps == 0
-        if pav.exponential:
-            E, W0, W1 = (np.ravel(c) for c in pav.internal_exact_coefficients(dt)) if visco \
-                else (np.ones(2), np.zeros(2), np.zeros(2))
-            # the scalars of oscillator_propagator's identities, the same expressions
-            inverse_mass = 1.0 / pav.modal_mass
-            P = self._propagator_rows(dt)
-            step = [0.0 if first else 1.0, E[0], W0[0], W1[0], E[1], W0[1], W1[1],
-                    inverse_mass, pav.modal_damping * inverse_mass, 0.0, 0.0]
-        else:
-            keep, gain = (np.ravel(c) for c in pav.internal_rk4_coefficients(dt)) if visco else \
-                (np.ones(2), np.zeros(2))
-            P = self._no_propagator
-            # the weights of ZhaiState.predict
-            step = [pav.modal_damping, pav.inverse_mass, dt,
-                    *zhai_weights(dt, *pav.zhai_parameters, first=first),
-                    keep[0], gain[0], keep[1], gain[1]]
+        P = self._propagator_rows(dt) if pav.exponential else self._no_propagator
+        key = (dt, first)
+        if self._step_scalars[0] != key:
+            self._step_scalars = (key, self._scalars(dt, first))
+        step = self._step_scalars[1]
         self.passes[PENDING if pending else COMPLETED](
             self.Y, P, pav.row_factors, pav.col_factors, self._constants, fsx, sy,
-            np.array(step), *contact, self.rows, self._T, self._out)
+            step, *contact, self.rows, self._T, self._out)
         self._load = None
         self._predicted = True
 

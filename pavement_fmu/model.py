@@ -47,6 +47,10 @@ from .road import make_road
 from .tail import StaticTail
 
 
+#: the multiples j and i B of the angle in _mode_sines' blocks, per (count, block)
+_SINE_MULTIPLES = {}
+
+
 def _mode_sines(positions, base, count, block=64):
     """sin(k base p) for k = 1..count at each position p: shape (len(p), count).
 
@@ -63,10 +67,15 @@ def _mode_sines(positions, base, count, block=64):
     theta = np.array(unique)[:, None] * base
     if count <= 4 * block:
         return np.sin(theta * np.arange(1, count + 1))[index]
-    j = np.arange(block)
-    i = np.arange((count + block) // block) * block
-    sj, cj = np.sin(theta * j), np.cos(theta * j)
-    si, ci = np.sin(theta * i), np.cos(theta * i)
+    multiples = _SINE_MULTIPLES.get((count, block))
+    if multiples is None:
+        # j = 0..B-1, then i B for i = 0..count/B: one sine and one cosine call
+        multiples = np.concatenate([np.arange(block), np.arange((count + block) // block) * block])
+        _SINE_MULTIPLES[(count, block)] = multiples = multiples.astype(float)
+    angles = theta * multiples
+    sines, cosines = np.sin(angles), np.cos(angles)
+    sj, si = sines[:, :block], sines[:, block:]
+    cj, ci = cosines[:, :block], cosines[:, block:]
     s = si[:, :, None] * cj[:, None, :] + ci[:, :, None] * sj[:, None, :]
     return s.reshape(len(unique), -1)[:, 1:count + 1][index]
 
@@ -206,8 +215,10 @@ class Pavement:
         (cx, sx), (cy, sy) = self._shape_cache
         if cx == kx and cy == ky:
             return sx, sy
-        # min/max are NaN for a NaN position, and NaN fails every comparison
-        if not (x.min() >= 0.0 and x.max() <= p.L and y.min() >= 0.0 and y.max() <= p.B):
+        # a NaN position fails every comparison (plain floats: four of each is
+        # cheaper so than in numpy)
+        if not (all(0.0 <= v <= p.L for v in x.tolist())
+                and all(0.0 <= v <= p.B for v in y.tolist())):
             off = (x < 0) | (x > p.L) | (y < 0) | (y > p.B) | ~np.isfinite(x) | ~np.isfinite(y)
             i = int(np.flatnonzero(off)[0])
             raise SimulationError(f"tire {i + 1} at (x, y) = ({x[i]:.6g}, {y[i]:.6g}) m is off "

@@ -67,7 +67,9 @@ def test_iteration_cap_reports_and_keeps_the_rows(fmu_dir):
     assert len(info.value.rows) == 1          # the initial point was recorded
 
 
-ADAPTIVE = ["NM=20", "NN=3", "preroll=1", "duration=0.2", "run_in=0"]
+#: at the step of the measurements quoted below (0.25 ms; at the baseline's
+#: 0.5 ms the tolerance 1e-4 keeps H at dt on this pavement)
+ADAPTIVE = ["NM=20", "NN=3", "preroll=1", "dt=2.5e-4", "duration=0.2", "run_in=0"]
 
 
 @pytest.fixture(scope="module")

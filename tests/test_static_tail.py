@@ -171,3 +171,37 @@ def test_pavement_fmu_declares_that_the_forces_feed_through_to_the_surface(fmus)
     for i in (1, 2, 3, 4):
         assert forces <= deps[f"zc{i}"] and forces <= deps[f"w{i}"]
         assert not forces & deps[f"vzc{i}"]
+
+
+def test_yielding_tires_reach_the_fixed_point_in_two_tire_law_evaluations():
+    """master.coupling.YieldingTires: F = f(zc - R F) to the start-up loop's
+    tolerance, checked by evaluating the vehicle's own tire law at the
+    returned surface; from the last step's forces one Newton step with the
+    tangent stiffness reaches round-off, so the tire law runs twice (a
+    Jacobian of the linear tires alone would need three), at the
+    baseline's c = 2 with the paper's tire nonlinearity and a hundred times
+    it (measured second residual 5e-12 and 5e-10 N against a tolerance of
+    1.3e-9 N; at c = 0.16, loop gain 0.013, the hundredfold one takes three)."""
+    from master.coupling import INIT_ATOL_N, INIT_RTOL
+    from master.reference import ReferenceSolver
+    for beta1 in (0.01, 1.0):
+        solver = ReferenceSolver(load_config(overrides=[
+            "NM=729", "NN=29", "duration=0.05", "run_in=0", "preroll=0.2",
+            f"beta1={beta1}"]))
+        for _ in range(20):
+            solver.step()
+        veh, pav, tires = solver.vehicle, solver.pavement, solver.tires
+        calls = []
+        law = veh.tire_forces
+        veh.tire_forces = lambda *a, **k: calls.append(1) or law(*a, **k)
+        pav.predict(solver.dt)
+        veh.predict(solver.dt)
+        x, y, vx = veh.contact_positions(solver.t + solver.dt)
+        zc, vzc, _ = pav.contact(x, y, vx)
+        R = pav.contact_flexibility(x, y)
+        surface, dynamic = tires.solve(zc, vzc, R, solver.force)
+        assert len(calls) == 2
+        force = np.linalg.solve(R, zc - surface)          # the forces the surface yielded to
+        again = law(surface, vzc)
+        np.testing.assert_array_equal(again, dynamic)
+        assert np.abs(again - force).max() <= INIT_RTOL * np.abs(again).max() + INIT_ATOL_N

@@ -33,6 +33,12 @@ def tire_force(compression, compression_rate, kt, ct, beta1):
     return kt * compression * (1.0 + beta1 * compression) + ct * compression_rate
 
 
+def tire_stiffness(compression, kt, beta1):
+    """Tangent stiffness of the tire (N/m), d(eq. 1)/d(compression):
+    kt (1 + 2 beta1 d); compression d (m), kt (N/m), beta1 (1/m)."""
+    return kt * (1.0 + 2.0 * beta1 * compression)
+
+
 def suspension_spring_force(extension, ksl, beta2, beta3):
     """Suspension spring force (N, positive in tension), eq. (2).
 
@@ -108,6 +114,12 @@ class Vehicle:
         v = self.state.v if v is None else v
         p = self.params
         return tire_force(zc - z[3:], vzc - v[3:], self.kt, self.ct, p.beta1)
+
+    def tire_stiffness(self, zc, z=None):
+        """Tangent stiffness of each tire (N/m) on the road surface zc (m, up),
+        at the current state unless z is given."""
+        z = self.state.z if z is None else z
+        return tire_stiffness(zc - z[3:], self.kt, self.params.beta1)
 
     def output_forces(self, dynamic_tire_force):
         """Tire force on the pavement as output: dynamic part, plus the static
@@ -206,9 +218,11 @@ class Vehicle:
         """Zhai prediction of Z, V to the end of the step (s)."""
         self.state.predict(dt)
 
-    def accept(self, zc, vzc):
-        """Finish a step with the road at its end; returns dynamic tire forces (N)."""
-        force = self.tire_forces(zc, vzc)
+    def accept(self, zc, vzc, dynamic_tire_force=None):
+        """Finish a step with the road at its end; returns dynamic tire forces
+        (N): ``dynamic_tire_force``, when given, is tire_forces(zc, vzc) at the
+        predicted state, already computed."""
+        force = self.tire_forces(zc, vzc) if dynamic_tire_force is None else dynamic_tire_force
         self.state.accept(self.acceleration(self.state.z, self.state.v, force))
         return force
 
