@@ -18,7 +18,7 @@ run: $(STAMP)
 	$(BIN)/vrcosim compare --extrapolation 1
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n auto
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/reference_cost.py
