@@ -24,7 +24,9 @@ from vrcommon.integrators import check_stable_step
 from pavement_fmu import Pavement as PavementModel, PavementParams
 # pythonfmu's loader finds the slave class by matching "class X(Fmi2Slave):"
 # in this file, so the shared base goes by that name here
-from fmu_src.common import ModelSlave as Fmi2Slave, Signal, tire_names
+from fmu_src.common import TIME_SLACK, ModelSlave as Fmi2Slave, Signal, tire_names
+from pavement_fmu.fatigue import damage_along_line
+from pavement_fmu.strain import strain_microstrain
 
 #: contact points of the default vehicle at t = 0 (x0 = 280 m + (l1, -l2), y0 =
 #: 12 m + (-df, -dr, df, dr)), so the FMU runs alone on the default plate
@@ -70,6 +72,18 @@ class Pavement(Fmi2Slave):
                "roughness minus deflection"),
         Signal("vzc", "m/s", "rate of the road surface elevation under tire {i} ({tire})"),
         Signal("w", "m", "plate deflection under tire {i} ({tire}), down positive"),
+        Signal("epsx", "1", "longitudinal strain (microstrain, tension positive) at depth "
+               "strain_depth (0: the bottom of the asphalt) under the centre of tire {i} "
+               "({tire})"),
+        Signal("epsy", "1", "transverse strain (microstrain, tension positive) at depth "
+               "strain_depth under the centre of tire {i} ({tire})"),
+        Signal("eps", "1", "the larger of epsx{i} and epsy{i} (microstrain)"),
+        Signal("damage_per_pass", "1", "the largest Miner fatigue damage over the line of "
+               "strain output points (strain_points > 0), from the run's strain history; "
+               "set at the stop time of fmi2SetupExperiment (0 before, and without a line)",
+               (0.0,)),
+        Signal("line_max_strain_ue", "1", "the largest tensile strain on the line of strain "
+               "output points over the run (microstrain); set with damage_per_pass", (0.0,)),
     )
     feedthrough = _feedthrough()
 
@@ -88,6 +102,7 @@ class Pavement(Fmi2Slave):
 
     def start_model(self, u):
         force, x, y, vx = u
+        self._last_inputs = u
         self.model.start(force, x, y)
         return self.model.contact(x, y, vx, force)
 
@@ -98,13 +113,26 @@ class Pavement(Fmi2Slave):
 
     def substep(self, h, t, u):
         force, x, y, vx = u
+        self._last_inputs = u
         self.model.predict(h)
         contact = self.model.contact(x, y, vx, force)
         self.model.accept(force, x, y)
         return contact
 
     def publish(self, t, contact):
-        self.write_outputs(*contact)        # zc, vzc, w
+        force, x, y, _ = self._last_inputs
+        strain = strain_microstrain(*self.model.tire_strain(x, y, force))
+        self.write_outputs(*contact, strain, self._fatigue(t))    # zc, vzc, w, eps..., damage
+
+    def _fatigue(self, t):
+        """(damage_per_pass, line_max_strain_ue): from the line's history at
+        the stop time (rainflow over the whole history, once), else 0."""
+        stop = self._stop_time
+        if self.model.params.strain_points == 0 or stop is None or \
+                t < stop - TIME_SLACK * max(abs(stop), 1.0):
+            return [0.0, 0.0]
+        damage, peak = damage_along_line(self.model.strain_history(), self.model.params)
+        return [float(damage.max()), peak * 1e6]
 
     def get_model_state(self):
         return self.model.get_state()

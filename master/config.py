@@ -8,6 +8,8 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from vrcommon.errors import ConfigError, ParameterError
 from vrcommon.params import build, field_specs, spec, validate
 from vehicle_fmu.params import VehicleParams
@@ -25,6 +27,11 @@ class SimulationParams:
     preroll: float = spec(12.0, "s", "the vehicle first runs alone on the rigid rough road "
                           "for this long, ending where the coupled run starts (0: start at "
                           "rest in static equilibrium on the road)", low=0.0)
+
+    strain_line: bool = spec(True, "", "with strain_points = 0, place the line of strain output "
+                             "points for the fatigue damage on tire 1's wheel path, every "
+                             "0.1 m over the stretch that both axles cross whole between run_in "
+                             "and duration (master.config.with_strain_line)", kind=bool)
 
     def __post_init__(self):
         validate(self)
@@ -49,6 +56,34 @@ def step_count(duration, step, name="dt"):
                              f"{duration!r} s ({duration / step:.6g} steps): choose a duration "
                              f"that is a whole number of steps, e.g. {whole:.9g} s")
     return int(count)
+
+
+#: the automatic line of strain points: its spacing (m) and how far (m) it
+#: stays from where the front tire is at run_in and the rear tire at the end
+#: (about four characteristic lengths (D/K)^(1/4) of the paper's plate: the
+#: strain basin of a tire reaches about 2 m)
+STRAIN_LINE_SPACING = 0.1
+STRAIN_LINE_MARGIN = 2.0
+
+
+def with_strain_line(config):
+    """``config`` with the automatic line of strain output points
+    (``strain_line``, when ``strain_points`` is 0): tire 1's track y0 - df,
+    from the front axle's position at run_in to the rear axle's at the end,
+    STRAIN_LINE_MARGIN inside both, every STRAIN_LINE_SPACING; unchanged
+    when that stretch is shorter than the spacing or off the plate."""
+    veh, pav, sim = config.vehicle, config.pavement, config.simulation
+    if pav.strain_points or not sim.strain_line:
+        return config
+    start = veh.x0 + veh.l1 + veh.v * sim.run_in + STRAIN_LINE_MARGIN
+    end = veh.x0 - veh.l2 + veh.v * sim.duration - STRAIN_LINE_MARGIN
+    y = veh.y0 - veh.df
+    if end - start < STRAIN_LINE_SPACING or start < 0 or end > pav.L or not 0 <= y <= pav.B:
+        return config
+    count = int(np.floor((end - start) / STRAIN_LINE_SPACING + 1e-9)) + 1
+    return dataclasses.replace(config, pavement=dataclasses.replace(
+        pav, strain_points=count, strain_x0=start,
+        strain_x1=start + (count - 1) * STRAIN_LINE_SPACING, strain_y=y))
 
 
 SECTIONS = {"vehicle": VehicleParams, "pavement": PavementParams, "simulation": SimulationParams}

@@ -17,9 +17,11 @@ from vrcommon.integrators import check_stable_step
 from vehicle_fmu import Vehicle
 from pavement_fmu import Pavement
 from . import interrupts
-from .config import step_count
+from .config import step_count, with_strain_line
 from .coupling import YieldingTires, consistent_start
-from .results import Recorder, recorded_run, run_summary
+from pavement_fmu.fatigue import damage_along_line
+from .results import (Recorder, fatigue_summary, recorded_run, run_summary,
+                      strain_microstrain)
 
 
 def preroll_vehicle(vehicle, road, duration, dt):
@@ -116,8 +118,16 @@ class ReferenceSolver:
 
     def record(self, recorder):
         z = self.vehicle.state.z
+        x, y, _ = self.vehicle.contact_positions(self.t)
+        strain = strain_microstrain(*self.pavement.tire_strain(x, y, self.force))
         recorder.append_row([self.t, *z, self.vehicle.body_acceleration(), *self.force,
-                             *self.w, *self.zc])
+                             *self.w, *self.zc, *strain])
+
+    def fatigue(self):
+        """The fatigue result of the line of strain output points
+        (master.results.fatigue_summary)."""
+        pav = self.pavement
+        return fatigue_summary(*damage_along_line(pav.strain_history(), pav.params), pav.params)
 
 
 def run_reference(config, recorder=None, sink=None, progress=None):
@@ -131,6 +141,7 @@ def run_reference(config, recorder=None, sink=None, progress=None):
     ``.rows``, the rows recorded so far, all handed to the sink, and is
     re-raised.
     """
+    config = with_strain_line(config)
     sim = config.simulation
     steps = step_count(sim.duration, sim.dt)
     wall0 = _time.perf_counter()
@@ -144,7 +155,8 @@ def run_reference(config, recorder=None, sink=None, progress=None):
             solver.record(recorder)
     wall = _time.perf_counter() - wall0
     rows = recorder.rows()
-    summary = dict(run_summary(rows, config, solver.vehicle.static_wheel_load), wall_s=wall,
+    summary = dict(run_summary(rows, config, solver.vehicle.static_wheel_load, solver.fatigue()),
+                   wall_s=wall,
                    steps=steps,
                    modes=solver.pavement.mode_count, dt=sim.dt, duration=sim.duration)
     return rows, summary

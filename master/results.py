@@ -11,15 +11,22 @@ from pathlib import Path
 import numpy as np
 
 from vrcommon.errors import ConfigError, SimulationError
+from pavement_fmu.strain import strain_microstrain  # noqa: F401 (the columns' values)
 from . import interrupts
 
 TIRES = range(1, 5)
 #: recorded columns, in order; units in COLUMN_UNITS
 COLUMNS = (["time", "zb", "theta", "phi"] + [f"zt{i}" for i in TIRES] + ["ab"]
-           + [f"Ft{i}" for i in TIRES] + [f"w{i}" for i in TIRES] + [f"zc{i}" for i in TIRES])
+           + [f"Ft{i}" for i in TIRES] + [f"w{i}" for i in TIRES] + [f"zc{i}" for i in TIRES]
+           + [f"epsx{i}" for i in TIRES] + [f"epsy{i}" for i in TIRES]
+           + [f"eps{i}" for i in TIRES])
+#: the strain columns (microstrain, tension positive) at depth strain_depth under
+#: the tires: longitudinal epsx, transverse epsy and eps = the larger of the two
+STRAIN_COLUMNS = tuple(c for c in COLUMNS if c.startswith("eps"))
 COLUMN_UNITS = dict(time="s", zb="m", theta="rad", phi="rad", ab="m/s2",
                     **{f"zt{i}": "m" for i in TIRES}, **{f"Ft{i}": "N" for i in TIRES},
-                    **{f"w{i}": "m" for i in TIRES}, **{f"zc{i}": "m" for i in TIRES})
+                    **{f"w{i}": "m" for i in TIRES}, **{f"zc{i}": "m" for i in TIRES},
+                    **{c: "1e-6" for c in STRAIN_COLUMNS})
 DTYPE = np.dtype([(name, float) for name in COLUMNS])
 
 
@@ -109,13 +116,39 @@ def load_coefficients(result, static_wheel_load, static_loads=False, run_in=0.0)
                 peak_dynamic_load_N=float(np.max(np.abs(dynamic))))
 
 
-def run_summary(result, config, static_wheel_load):
-    """MA1, MZr (responses) and the load coefficients of a run's rows, over
-    the configured measurement window: the summary both solvers start from."""
+def fatigue_summary(damage, line_peak, params):
+    """The line's fatigue result: damage_per_pass (1), the largest Miner
+    damage of a pass over the output points (None without a line),
+    passes_to_failure (its inverse; None for no damage),
+    damage_x_m (where it is), line_max_strain_ue (largest tensile strain on
+    the line, microstrain). ``damage`` per point (pavement_fmu.fatigue.
+    damage_along_line), ``params`` the PavementParams (the line)."""
+    if params.strain_points == 0 or len(damage) == 0:
+        return dict(damage_per_pass=None, passes_to_failure=None, damage_x_m=None,
+                    line_max_strain_ue=None)
+    worst = int(np.argmax(damage))
+    peak = float(damage[worst])
+    x = np.linspace(params.strain_x0, params.strain_x1, params.strain_points)
+    return dict(damage_per_pass=peak, passes_to_failure=1.0 / peak if peak > 0 else None,
+                damage_x_m=float(x[worst]), line_max_strain_ue=float(line_peak) * 1e6)
+
+
+def run_summary(result, config, static_wheel_load, fatigue=None):
+    """MA1, MZr (responses), the load coefficients and max_strain_ue (the
+    largest tensile strain under the tires, microstrain, or on the line of
+    output points if larger there) of a run's rows, over the configured
+    measurement window, and ``fatigue`` (a :func:`fatigue_summary`): the
+    summary both solvers start from."""
     sim = config.simulation
+    window = result[result["time"] >= sim.run_in - 1e-12]
+    tires = max(float(np.max(window[f"eps{i}"])) for i in TIRES) if window.size else None
+    fatigue = dict(fatigue or fatigue_summary([], 0.0, config.pavement))
+    line = fatigue.get("line_max_strain_ue")
     return dict(responses(result, sim.run_in),
                 **load_coefficients(result, static_wheel_load, config.vehicle.static_loads,
-                                    sim.run_in))
+                                    sim.run_in),
+                max_strain_ue=tires if line is None else max(tires, line),
+                tire_max_strain_ue=tires, **fatigue)
 
 
 def responses(result, run_in=0.0):

@@ -519,6 +519,13 @@ class FusedModes:
                                 self._zero_y, self._no_tires, self.rows, self._T, self._out)
             self._load = None
 
+    def displacement(self):
+        """U (m), (NM, NN), a view of Y: after a contact or an accept the
+        predicted amplitudes (a pending accept does not change them)."""
+        if self._dt is not None:
+            self._run(None)
+        return self.Y[:, U_, :]
+
     def state(self):
         """(integrator state, X1 and X2) as the numpy path has them, over views
         of Y (ModeStepper.state). Mid-step (between a contact and its accept):

@@ -42,6 +42,7 @@ from vrcommon.integrators import (ZHAI_PHI, ZHAI_PSI, ExponentialState, ZhaiStat
 from .laws import (cubic_force, modal_acceleration, modal_coefficients, modal_force,
                    nonlinear_force, restoring_force)
 from .params import EXPONENTIAL, PavementParams
+from .patch import patch_factors
 from .plate import burgers_relaxation, plate_section
 from .road import make_road
 from .tail import StaticTail
@@ -131,8 +132,20 @@ class Pavement:
         self._rk4_cache = (None, None, None)
         self._relax_cache = (None, None, None, None)
         self._shape_cache = ((None, None), (None, None))
+        #: contact patches a x b (m), shape (4,) each, and their modal factors
+        #: (4, NM), (4, NN) on the sines at the tires, or None for point loads
+        #: (pavement_fmu.patch: R_mn and the patch-mean deflection)
+        self.patch_size = (np.array([p.patch_a1, p.patch_a2, p.patch_a3, p.patch_a4]),
+                           np.array([p.patch_b1, p.patch_b2, p.patch_b3, p.patch_b4]))
+        self.patch_factors = None
+        if np.any(self.patch_size[0] > 0) or np.any(self.patch_size[1] > 0):
+            self.patch_factors = (patch_factors(self.wavenumber_x, self.patch_size[0]),
+                                  patch_factors(self.wavenumber_y, self.patch_size[1]))
         #: the truncated modes' quasi-static share of w (pavement_fmu.tail), or None
         self.tail = StaticTail(self) if p.static_tail else None
+        from .strain import StrainGauge
+        #: strains at the tires and along the line of output points (pavement_fmu.strain)
+        self.strain = StrainGauge(self)
         #: the fused kernel (pavement_fmu.kernels.FusedModes) or None: the numpy path
         self.fast = None
         if p.fast_kernel:
@@ -196,7 +209,9 @@ class Pavement:
 
     # -- shapes ----------------------------------------------------------------
     def mode_shapes(self, x, y):
-        """sin(a_m x_i), shape (4, NM), and sin(b_n y_i), shape (4, NN)."""
+        """sin(a_m x_i), shape (4, NM), and sin(b_n y_i), shape (4, NN), at the
+        four tires, each times tire i's patch factor (pavement_fmu.patch; 1
+        for a point load)."""
         p = self.params
         x = np.asarray(x, dtype=float)
         y = np.asarray(y, dtype=float)
@@ -214,13 +229,18 @@ class Pavement:
                                   f"the plate [0, {p.L:g}] x [0, {p.B:g}] m")
         if cx != kx:
             sx = _mode_sines(x, np.pi / p.L, p.NM)
+            if self.patch_factors is not None:
+                sx = sx * self.patch_factors[0]
         if cy != ky:
             sy = _mode_sines(y, np.pi / p.B, p.NN)
+            if self.patch_factors is not None:
+                sy = sy * self.patch_factors[1]
         self._shape_cache = ((kx, sx), (ky, sy))
         return sx, sy
 
     def modal_load(self, force, x, y):
-        """R_mn = sum_s F_s sin(a_m x_s) sin(b_n y_s) (N), eq. (11)."""
+        """R_mn = sum_s F_s sin(a_m x_s) sin(b_n y_s) (N), eq. (11), each sine
+        times the tire's patch factor (pavement_fmu.patch)."""
         sx, sy = self.mode_shapes(x, y)
         return sx.T @ (np.asarray(force, dtype=float)[:, None] * sy)
 
@@ -250,6 +270,19 @@ class Pavement:
                 w = w + self.tail.flexibility(x, y) @ np.asarray(force, dtype=float)
         r, r_rate = self.road.rigid_surface(x, vx)
         return r - w, r_rate - w_rate, w
+
+    def tire_strain(self, x, y, force):
+        """Strains (eps_x, eps_y) (m/m, tension positive), shape (4,) each, at
+        depth ``strain_depth`` under the centres of the tires at (x, y) (m)
+        with forces ``force`` (N) of the same instant, from the current modal
+        amplitudes and the strain's static tail (pavement_fmu.strain)."""
+        return self.strain.at_tires(self._modes.displacement(), x, y, force)
+
+    def strain_history(self):
+        """The strains (m/m) at the line of output points, one sample at the
+        start and one per accepted step: shape (2, samples, strain_points)
+        (eps_x, eps_y)."""
+        return self.strain.history()
 
     def contact_flexibility(self, x, y):
         """The static tail's flexibility at the tires (m/N), shape (4, 4): w_i
@@ -335,6 +368,8 @@ class Pavement:
         self._modes.reset(self.integrator_state(U, V, third).get_state(), internal)
         if self.tail is not None:
             self.tail.start(force, y)
+        self.strain.clear()
+        self.strain.record(U, x, y, force)
 
     def predict(self, dt):
         """Advance X1, X2 by RK4 with U held at U_n, then U, U' by Zhai (s);
@@ -349,6 +384,7 @@ class Pavement:
         if self.tail is not None:
             self.tail.accept(force)
         self._modes.accept(force, x, y)
+        self.strain.record(self._modes.displacement(), x, y, force)
 
     def get_state(self):
         state, internal = self._modes.state()
@@ -356,6 +392,9 @@ class Pavement:
         saved = {key: state.get_state(), "internal": internal.copy()}
         if self.tail is not None:
             saved["tail"] = self.tail.get_state()
+        if self.params.strain_points:
+            # the line's history is not state: a restore cuts it back to here
+            saved["strain_samples"] = self.strain.samples
         return saved
 
     def set_state(self, state):
@@ -363,6 +402,8 @@ class Pavement:
         self._modes.reset(state[key], state["internal"])
         if self.tail is not None:
             self.tail.set_state(state["tail"])
+        if "strain_samples" in state:
+            self.strain.truncate(int(state["strain_samples"]))
 
 
 # -- how the modes are stepped ---------------------------------------------------------------
@@ -417,6 +458,10 @@ class ModeStepper(Protocol):
         """Finish the step with the tire forces (N) at (x, y) (m) at t_{n+1}:
         U''_{n+1} (f_{n+1}) from eq. (15) at the predicted state; the steps
         taken count one more."""
+
+    def displacement(self):
+        """U (m), (NM, NN), after a contact or an accept: the predicted
+        amplitudes, to read, without completing a pending accept."""
 
     def state(self):
         """(integrator state, X1 and X2): the state as the numpy path has it
@@ -479,3 +524,6 @@ class NumpyModes:
 
     def state(self):
         return self._state, self._internal
+
+    def displacement(self):
+        return self._state.z

@@ -5,6 +5,7 @@ A_r, NM and NN are not given by the paper: see docs/MODEL.md.
 """
 from dataclasses import dataclass
 
+from vrcommon.errors import ParameterError
 from vrcommon.params import spec, validate
 from .road import SINE, check_road
 
@@ -17,6 +18,23 @@ ZHAI, EXPONENTIAL = 0, 1
 #: with ``threads = 0`` the fused kernel runs on several threads from this
 #: many modes on (below it a parallel region costs more than it saves)
 PARALLEL_MIN_MODES = 20000
+
+
+def check_strain_line(p):
+    """The line of strain output points lies on the plate, from x0 to x1 > x0,
+    and the strain depth within the plate; ParameterError naming the problem."""
+    if p.strain_depth > p.h1 + p.h2:
+        raise ParameterError(f"parameter strain_depth={p.strain_depth!r} m is below the plate "
+                             f"(h1 + h2 = {p.h1 + p.h2:g} m)")
+    if p.strain_points == 0:
+        return
+    if not p.strain_x0 < p.strain_x1 <= p.L:
+        raise ParameterError(f"parameters strain_x0={p.strain_x0!r}, strain_x1={p.strain_x1!r} "
+                             f"m: the line of strain points must have 0 <= strain_x0 < "
+                             f"strain_x1 <= L = {p.L:g} m")
+    if p.strain_y > p.B:
+        raise ParameterError(f"parameter strain_y={p.strain_y!r} m is off the plate "
+                             f"(B = {p.B:g} m)")
 
 
 @dataclass(frozen=True)
@@ -63,6 +81,41 @@ class PavementParams:
     road_independent_tracks: bool = spec(True, "", "the two wheel tracks (tires 1-2, 3-4) "
                                          "have independent phases (false: the same profile); "
                                          "road = 1", kind=bool)
+    patch_a1: float = spec(0.0, "m", "contact patch length (along x) of tire 1 (front left); "
+                           "0 with patch_b1 = 0: a point load (the paper's); truck tires: "
+                           "pavement_fmu.patch.truck_tire_patch, docs/MODEL.md section 11.1",
+                           **NONNEG)
+    patch_a2: float = spec(0.0, "m", "contact patch length (along x) of tire 2 (rear left)",
+                           **NONNEG)
+    patch_a3: float = spec(0.0, "m", "contact patch length (along x) of tire 3 (front right)",
+                           **NONNEG)
+    patch_a4: float = spec(0.0, "m", "contact patch length (along x) of tire 4 (rear right)",
+                           **NONNEG)
+    patch_b1: float = spec(0.0, "m", "contact patch width (across, y) of tire 1 (front left)",
+                           **NONNEG)
+    patch_b2: float = spec(0.0, "m", "contact patch width (across, y) of tire 2 (rear left)",
+                           **NONNEG)
+    patch_b3: float = spec(0.0, "m", "contact patch width (across, y) of tire 3 (front right)",
+                           **NONNEG)
+    patch_b4: float = spec(0.0, "m", "contact patch width (across, y) of tire 4 (rear right)",
+                           **NONNEG)
+    strain_depth: float = spec(0.0, "m", "depth below the surface where the strains eps are "
+                               "taken (0: the bottom of the asphalt layer, h1)", **NONNEG)
+    strain_points: int = spec(0, "", "number of strain output points on the line from "
+                              "(strain_x0, strain_y) to (strain_x1, strain_y), for the fatigue "
+                              "damage (0: none)", low=0, kind=int)
+    strain_x0: float = spec(0.0, "m", "start of the line of strain output points (x)", **NONNEG)
+    strain_x1: float = spec(0.0, "m", "end of the line of strain output points (x)", **NONNEG)
+    strain_y: float = spec(0.0, "m", "track (y) of the line of strain output points", **NONNEG)
+    fatigue_k1: float = spec(0.0796, "1", "fatigue transfer function N_f = k1 eps^-k2 "
+                             "E^-k3 (eps in m/m, E in psi): k1 (Asphalt Institute: 0.0796)",
+                             **POS)
+    fatigue_k2: float = spec(3.291, "1", "fatigue transfer function exponent k2 of the "
+                             "tensile strain (Asphalt Institute: 3.291)", **POS)
+    fatigue_k3: float = spec(0.854, "1", "fatigue transfer function exponent k3 of the "
+                             "asphalt modulus in psi (Asphalt Institute: 0.854)", **NONNEG)
+    fatigue_modulus: float = spec(0.0, "Pa", "asphalt modulus E of the fatigue transfer "
+                                  "function (0: E1)", **NONNEG)
     NM: int = spec(729, "", "number of sine modes along x (with the static tail, c = 2 of "
                    "docs/MODEL.md section 7: MZr within 0.1 % of converged)", low=1, kind=int)
     NN: int = spec(29, "", "number of sine modes along y", low=1, kind=int)
@@ -94,3 +147,4 @@ class PavementParams:
     def __post_init__(self):
         validate(self)
         check_road(self)
+        check_strain_line(self)

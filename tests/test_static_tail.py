@@ -132,14 +132,17 @@ def test_tail_at_c2_is_within_half_a_percent_of_brute_force():
 def test_without_the_tail_the_solver_is_bit_identical_to_before(case):
     """tests/data/before_tail.npz: the reference solver's rows at commit
     db800cc, before the tail existed (tests/data/make_before_tail.py wrote
-    them); static_tail = false reproduces every bit."""
+    them); static_tail = false reproduces every bit of every column stored
+    there (the strain columns came later, issue 15)."""
     overrides = {"zhai_fused": [], "exponential_numpy": ["integrator=1", "dt=1e-3",
                                                          "fast_kernel=false"]}[case]
     rows, _ = run_reference(load_config(overrides=["NM=40", "NN=5", "duration=0.12",
                                                    "preroll=0.5", "run_in=0.05", "dt=1.25e-4",
                                                    "static_tail=false"] + overrides))
     before = np.load(DATA / "before_tail.npz")
-    for column in rows.dtype.names:
+    stored = [c for c in rows.dtype.names if f"{case}/{c}" in before.files]
+    assert len(stored) == len(rows.dtype.names) - 12
+    for column in stored:
         np.testing.assert_array_equal(rows[column], before[f"{case}/{column}"], err_msg=column)
 
 

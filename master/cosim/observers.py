@@ -6,7 +6,8 @@ from ..results import COLUMNS, Recorder
 from .energy import BondPowers, EnergyLedger
 
 #: where each recorded column comes from
-COLUMN_SOURCE = {name: ("pavement" if name[:1] == "w" or name.startswith("zc") else "vehicle")
+COLUMN_SOURCE = {name: ("pavement" if name[:1] == "w" or name.startswith(("zc", "eps"))
+                         else "vehicle")
                  for name in COLUMNS if name != "time"}
 
 

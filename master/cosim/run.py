@@ -24,12 +24,12 @@ from vehicle_fmu import Vehicle
 from pavement_fmu import Pavement, make_road
 from .. import interrupts
 from .algorithms import make_algorithm
-from ..config import step_count
+from ..config import step_count, with_strain_line
 from ..coupling import (BONDS, CONNECTIONS, FORCES, PAVEMENT_TO_VEHICLE, POSITIONS, TIRES,
                         consistent_start)
 from .observers import EnergyObserver, RecordingObserver
 from ..reference import preroll_vehicle
-from ..results import recorded_run, run_summary
+from ..results import fatigue_summary, recorded_run, run_summary
 
 VEHICLE_START = ["start_zb", "start_theta", "start_phi", "start_zt1", "start_zt2", "start_zt3",
                  "start_zt4"]
@@ -154,6 +154,18 @@ ESTIMATED = {"vehicle": tuple(FORCES) + ("ab",),
              "pavement": tuple(PAVEMENT_TO_VEHICLE) + tuple(f"w{i}" for i in TIRES)}
 
 
+def pavement_fatigue(slave, params):
+    """The fatigue result (master.results.fatigue_summary) from Pavement.fmu's
+    damage_per_pass and line_max_strain_ue, which it sets at the stop time
+    from the line's strain history."""
+    if params.strain_points == 0:
+        return fatigue_summary([], 0.0, params)
+    damage, peak = slave.get_outputs(("damage_per_pass", "line_max_strain_ue"))
+    result = fatigue_summary([damage], peak * 1e-6, params)
+    # the FMU gives the largest damage, not where it is
+    return dict(result, damage_x_m=None)
+
+
 def run_cosim(config, algorithm="jacobi", step=None, extrapolation=None, fmu_dir=None,
               observer=None, start="loop", sink=None, progress=None, adaptive=None,
               estimator="richardson", step_min=None, step_max=None, **options):
@@ -188,6 +200,7 @@ def run_cosim(config, algorithm="jacobi", step=None, extrapolation=None, fmu_dir
     sink; the FMUs are freed and their unpacked copies removed either way.
     """
     from .adaptive import AdaptiveAlgorithm, FixedSteps, step_bounds
+    config = with_strain_line(config)
     sim = config.simulation
     if adaptive is None:
         step = sim.dt if step is None else float(step)
@@ -231,11 +244,12 @@ def run_cosim(config, algorithm="jacobi", step=None, extrapolation=None, fmu_dir
                 for point in report.points:
                     observer.observe(point.time, point.latest)
                     energy.observe(point)
+            fatigue = pavement_fatigue(slaves["pavement"], config.pavement)
         finally:
             close_slaves(slaves)
     rows = observer.rows()
     energy_summary = energy.summary()
-    summary = dict(run_summary(rows, config, Vehicle(config.vehicle).static_wheel_load),
+    summary = dict(run_summary(rows, config, Vehicle(config.vehicle).static_wheel_load, fatigue),
                    wall_s=_time.perf_counter() - wall0,
                    algorithm=algorithm, step=step,
                    extrapolation=alg.extrapolation, steps=energy.count - 1,

@@ -1,0 +1,236 @@
+"""Horizontal strain in the plate at a depth (issue 15, item 2; docs/MODEL.md
+section 11.2): at the centres of the tires' contact patches and along a line
+of output points, from the modal curvatures and, for the truncated modes, a
+static tail of its own.
+
+Kirchhoff plate, zeta the distance below the neutral plane (m, positive
+down): eps_x = -zeta w_xx, eps_y = -zeta w_yy. With w = sum U_mn sin(a_m x)
+sin(b_n y) (m, down positive),
+
+    eps_x = zeta sum_mn a_m^2 U_mn sin(a_m x) sin(b_n y)
+    eps_y = zeta sum_mn b_n^2 U_mn sin(a_m x) sin(b_n y)
+
+(m/m, tension positive). At the bottom of the asphalt (depth h1) zeta = h1 - z0;
+for the paper's section the neutral plane lies in the base (z0 = 0.118 m >
+h1 = 0.09 m), so zeta < 0 there: that fibre is in compression under a
+wheel and in tension beside it, where the basin hogs.
+
+**Static tail of the strain.** A mode's static share of the strain at
+(x, y) under a uniform patch load F at (xi, eta) is zeta F (4 / (L B))
+a_m^2 sinc_m sinc_n sin(a_m x) sin(a_m xi) sin(b_n y) sin(b_n eta) / (D k^4 + K)
+(b_n^2 for eps_y; sinc the patch factors of pavement_fmu.patch). Summed
+over the modes that are not retained (m > NM or n > NN) up to a reach and
+written, like the deflection's tail (pavement_fmu.tail), as
+
+    eps_tail(x, y) = zeta sum_j F_j [T_j(x - xi_j) - T_j(x + xi_j)],
+    T_j(d) = (1/L) sum_m c_jm cos(a_m d),
+
+c_jm = a_m^2 sinc_jm S_jm (eps_x), sinc_jm S'_jm (eps_y), with the strip sums
+S_jm = (2/B) sum_n sin(b_n y) sin(b_n eta_j) sinc_jn / (D (a_m^2 + b_n^2)^2 + K)
+(b_n^2 inside for S') summed term by term to n = N (no closed form with the
+patch factor), one table per pair of an output track y and a tire j by one
+real FFT. Elastic at E1, without the asphalt's relaxation (the deflection
+tail's memory; left out, docs/MODEL.md section 11.2). For a point load
+(a = b = 0) the strain under the load is infinite and the reported value is
+that of the reach.
+"""
+import numpy as np
+
+from .model import _mode_sines
+from .patch import patch_factors
+from .tail import TRACK_DIGITS, _next_power_of_two
+
+#: the strain tail's double series runs to wavenumbers STRAIN_REACH k in both
+#: directions, k = (K/D)^(1/4); measured in docs/MODEL.md section 11.3 (the
+#: rest then about 0.2 % of the strain under a truck tire's patch)
+STRAIN_REACH = 40.0
+#: rows m of the double series handled at once (memory: BLOCK x N floats)
+BLOCK = 2048
+
+
+class StrainTail:
+    """The truncated modes' static strain at points of given tracks from the
+    four tire forces (elastic, instantaneous modulus).
+
+    Parameters
+    ----------
+    pavement : pavement_fmu.model.Pavement
+    reach : float
+        The double series runs to a_m, b_n <= reach (K/D)^(1/4).
+    """
+
+    def __init__(self, pavement, reach=STRAIN_REACH):
+        p = pavement.params
+        self.D, self.K = pavement.section.bending_stiffness, p.K
+        self.L, self.B, self.NM, self.NN = p.L, p.B, p.NM, p.NN
+        wavenumber = (self.K / self.D) ** 0.25
+        self.count_x = max(int(np.ceil(reach * wavenumber * p.L / np.pi)), p.NM + 1)
+        self.count_y = max(int(np.ceil(reach * wavenumber * p.B / np.pi)), p.NN + 1)
+        self.size = _next_power_of_two(2 * self.count_x + 2)
+        self.spacing = 2.0 * p.L / self.size
+        self.patch_a, self.patch_b = pavement.patch_size
+        self._key = None
+
+    def _build(self, tracks, eta):
+        """Tables T, shape (E, 4, 2, size/2 + 2): output track e, tire j,
+        component (x, y), at the output tracks (E,) and the tires' tracks (4,)."""
+        a = np.arange(1, self.count_x + 1) * np.pi / self.L
+        b = np.arange(1, self.count_y + 1) * np.pi / self.B
+        sinc_x = patch_factors(a, self.patch_a)                      # (4, M)
+        sinc_y = patch_factors(b, self.patch_b)                      # (4, N)
+        # W[n, e, j, c] = (2/B) sin(b y_e) sin(b eta_j) sinc_jn (b_n^2 for c = y)
+        base = (2.0 / self.B) * np.sin(np.outer(b, tracks))[:, :, None] \
+            * (np.sin(np.outer(b, eta)) * sinc_y.T)[:, None, :]
+        W = np.stack([base, base * (b ** 2)[:, None, None]], axis=-1)
+        E = len(tracks)
+        W = W.reshape(self.count_y, -1)
+        S = np.empty((self.count_x, W.shape[1]))
+        for start in range(0, self.count_x, BLOCK):
+            rows = a[start:start + BLOCK]
+            G = 1.0 / (self.D * (rows[:, None] ** 2 + b[None, :] ** 2) ** 2 + self.K)
+            kept = max(0, min(self.NM - start, len(rows)))
+            G[:kept, :self.NN] = 0.0                                 # the retained modes
+            S[start:start + len(rows)] = G @ W
+        S = S.reshape(self.count_x, E, 4, 2)
+        coefficient = S * sinc_x.T[:, None, :, None]
+        coefficient[..., 0] *= (a ** 2)[:, None, None]
+        padded = np.zeros((self.size, E, 4, 2))
+        padded[1:self.count_x + 1] = coefficient
+        half = self.size // 2
+        tables = np.empty((E, 4, 2, half + 2))
+        T = np.fft.rfft(padded, axis=0).real / self.L                 # (half + 1, E, 4, 2)
+        tables[..., :half + 1] = np.moveaxis(T, 0, -1)
+        tables[..., half + 1] = tables[..., half - 1]                # T is even about L
+        return tables
+
+    def ensure(self, tracks, eta):
+        """Build the tables for output tracks ``tracks`` (m) and tire tracks
+        ``eta`` (m) unless they are those of the last build (to the micrometre)."""
+        tracks = np.round(np.asarray(tracks, dtype=float), TRACK_DIGITS)
+        eta = np.round(np.asarray(eta, dtype=float), TRACK_DIGITS)
+        key = tracks.tobytes() + eta.tobytes()
+        if key != self._key:
+            self.tables = self._build(tracks, eta)
+            self._key = key
+
+    def curvature_sums(self, track_index, x, xi, force):
+        """sum_j F_j [T_j(x - xi_j) - T_j(x + xi_j)] for both components at
+        the points x (m, shape (P,)) of output track ``track_index`` (int, or
+        an array (P,) of them): shape (2, P) (m/m per m of zeta), T linear
+        between its grid points."""
+        x = np.asarray(x, dtype=float)
+        xi = np.asarray(xi, dtype=float)
+        flat = self.tables.reshape(-1)
+        width = self.tables.shape[-1]
+        # flat offset of row (e, j, c): ((e * 4 + j) * 2 + c) * width
+        e = np.broadcast_to(np.asarray(track_index), x.shape)
+        row = ((e[:, None, None] * 4 + np.arange(4)[None, :, None]) * 2
+               + np.arange(2)[None, None, :]) * width                # (P, 4, 2)
+        total = 0.0
+        for sign, d in ((1.0, x[:, None] - xi[None, :]), (-1.0, x[:, None] + xi[None, :])):
+            u = np.abs(d) % (2.0 * self.L)
+            u = np.minimum(u, 2.0 * self.L - u) * (1.0 / self.spacing)
+            i = u.astype(np.intp)
+            at = row + i[:, :, None]
+            low = flat[at]
+            total = total + sign * (low + (u - i)[:, :, None] * (flat[at + 1] - low))
+        return np.einsum("pjc,j->cp", total, np.asarray(force, dtype=float))
+
+
+class StrainGauge:
+    """eps_x, eps_y (m/m) at depth ``strain_depth`` (0: h1) of a Pavement:
+    at the tires' patch centres and at the line of output points, retained
+    modes plus, with ``static_tail``, the strain tail (:class:`StrainTail`).
+
+    The line's history (one sample per accepted step) is kept for the
+    fatigue damage (pavement_fmu.fatigue): ``history()``.
+    """
+
+    def __init__(self, pavement):
+        p, section = pavement.params, pavement.section
+        depth = p.strain_depth if p.strain_depth > 0 else p.h1
+        #: distance below the neutral plane (m), negative above it
+        self.zeta = depth - section.z0
+        self.depth = depth
+        self.a2 = pavement.wavenumber_x ** 2
+        self.b2 = pavement.wavenumber_y ** 2
+        self.L, self.B, self.NM, self.NN = p.L, p.B, p.NM, p.NN
+        self.line_x = (np.linspace(p.strain_x0, p.strain_x1, p.strain_points)
+                       if p.strain_points else np.zeros(0))
+        self.line_y = p.strain_y
+        self._line_sx = (_mode_sines(self.line_x, np.pi / p.L, p.NM)
+                         if p.strain_points else np.zeros((0, p.NM)))
+        sy = np.sin(pavement.wavenumber_y * p.strain_y)
+        self._line_sy = np.array([sy, sy * self.b2]).T               # (NN, 2)
+        self.tail = StrainTail(pavement) if p.static_tail else None
+        self._shape_key, self._shapes = None, None
+        self.clear()
+
+    def clear(self):
+        """Forget the line's history."""
+        self._samples = []
+
+    def _tire_shapes(self, x, y):
+        key = np.asarray(x, float).tobytes() + np.asarray(y, float).tobytes()
+        if key != self._shape_key:
+            self._shapes = (_mode_sines(x, np.pi / self.L, self.NM),
+                            _mode_sines(y, np.pi / self.B, self.NN))
+            self._shape_key = key
+        return self._shapes
+
+    def _tail_tables(self, y):
+        self.tail.ensure(np.append(np.asarray(y, dtype=float), self.line_y), y)
+
+    def at_tires(self, U, x, y, force):
+        """(eps_x, eps_y) (m/m), shape (4,) each, under the centres of the tires
+        at (x, y) (m), modal amplitudes U (m, (NM, NN)), tire forces (N)."""
+        sx, sy = self._tire_shapes(x, y)
+        eps_x = self.zeta * (((sx * self.a2) @ U) * sy).sum(axis=1)
+        eps_y = self.zeta * ((sx @ U) * (sy * self.b2)).sum(axis=1)
+        if self.tail is not None:
+            self._tail_tables(y)
+            tail = self.zeta * self.tail.curvature_sums(np.arange(4), x, x, force)
+            eps_x, eps_y = eps_x + tail[0], eps_y + tail[1]
+        return eps_x, eps_y
+
+    def on_line(self, U, x, y, force):
+        """(eps_x, eps_y) (m/m), shape (P,) each, at the line's points, the
+        tires at (x, y) (m) with forces ``force`` (N)."""
+        if self.line_x.size == 0:
+            return np.zeros(0), np.zeros(0)
+        along = U @ self._line_sy                                     # (NM, 2)
+        eps_x = self.zeta * (self._line_sx @ (self.a2 * along[:, 0]))
+        eps_y = self.zeta * (self._line_sx @ along[:, 1])
+        if self.tail is not None:
+            self._tail_tables(y)
+            tail = self.zeta * self.tail.curvature_sums(4, self.line_x, x, force)
+            eps_x, eps_y = eps_x + tail[0], eps_y + tail[1]
+        return eps_x, eps_y
+
+    def record(self, U, x, y, force):
+        """Append the line's strains at this instant to the history."""
+        if self.line_x.size:
+            self._samples.append(np.array(self.on_line(U, x, y, force)))
+
+    @property
+    def samples(self):
+        """Number of samples in the history."""
+        return len(self._samples)
+
+    def truncate(self, count):
+        """Keep the first ``count`` samples (a restored state's)."""
+        del self._samples[count:]
+
+    def history(self):
+        """The line's strain history (m/m), shape (2, samples, P): eps_x, eps_y."""
+        if not self._samples:
+            return np.zeros((2, 0, self.line_x.size))
+        return np.stack(self._samples, axis=1)
+
+
+def strain_microstrain(eps_x, eps_y):
+    """The strain outputs (microstrain) in the order of the CSV columns and
+    Pavement.fmu's outputs: epsx1..4, epsy1..4 and eps1..4 = max(epsx, epsy),
+    from strains eps_x, eps_y (m/m), shape (4,) each."""
+    ex, ey = np.asarray(eps_x) * 1e6, np.asarray(eps_y) * 1e6
+    return np.concatenate([ex, ey, np.maximum(ex, ey)])
