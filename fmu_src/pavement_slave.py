@@ -53,6 +53,10 @@ def _feedthrough():
         deps[f"zc{i + 1}"] = tuple(dict.fromkeys(surface + deflection))
         deps[f"vzc{i + 1}"] = surface + (vxt[i],)
         deps[f"w{i + 1}"] = deflection
+        # the strain tail: every tire's force and position (issue 15)
+        for name in ("epsx", "epsy", "eps"):
+            deps[f"{name}{i + 1}"] = tail
+    deps["damage_per_pass"] = deps["line_max_strain_ue"] = tail
     return deps
 
 

@@ -123,20 +123,17 @@ class ReferenceSolver:
         recorder.append_row([self.t, *z, self.vehicle.body_acceleration(), *self.force,
                              *self.w, *self.zc, *strain])
 
-    def fatigue(self):
-        """The fatigue result of the line of strain output points
-        (master.results.fatigue_summary)."""
-        pav = self.pavement
-        return fatigue_summary(*damage_along_line(pav.strain_history(), pav.params), pav.params)
 
 
-def run_reference(config, recorder=None, sink=None, progress=None):
+def run_reference(config, recorder=None, sink=None, progress=None, profile=False):
     """Run the reference solver over config.simulation.duration.
 
     Returns (rows, summary) with the structured result array and a dict with
     MA1 (m/s^2), MZr (mm), wall_s, steps, modes. ``sink``: a
     master.results.CsvStream the rows are streamed to (with a new recorder);
     ``progress``: a master.progress.RunProgress shown as the run goes.
+    ``profile``: the summary also holds ``damage_profile``, (x (m), damage
+    per pass) along the line of strain output points (master.study.damage).
     On a failure or an interruption (master.interrupts) the exception gets
     ``.rows``, the rows recorded so far, all handed to the sink, and is
     re-raised.
@@ -155,8 +152,12 @@ def run_reference(config, recorder=None, sink=None, progress=None):
             solver.record(recorder)
     wall = _time.perf_counter() - wall0
     rows = recorder.rows()
-    summary = dict(run_summary(rows, config, solver.vehicle.static_wheel_load, solver.fatigue()),
+    damage, peak = damage_along_line(solver.pavement.strain_history(), config.pavement)
+    summary = dict(run_summary(rows, config, solver.vehicle.static_wheel_load,
+                               fatigue_summary(damage, peak, config.pavement)),
                    wall_s=wall,
                    steps=steps,
                    modes=solver.pavement.mode_count, dt=sim.dt, duration=sim.duration)
+    if profile:
+        summary["damage_profile"] = (solver.pavement.strain.line_x.copy(), damage)
     return rows, summary

@@ -173,3 +173,16 @@ def test_automatic_line_covers_the_stretch_both_axles_cross():
 def test_bad_strain_settings_are_one_error(values, word):
     with pytest.raises(ParameterError, match=word):
         PavementParams(**values)
+
+
+def test_the_truck_patch_file_holds_the_documented_rule():
+    """master/data/truck_patches.toml: truck_tire_patch of the paper's static
+    wheel loads at 0.7 MPa, to the file's 0.1 mm."""
+    from pathlib import Path
+
+    from vehicle_fmu import Vehicle
+    config = load_config(Path(__file__).parents[1] / "master" / "data" / "truck_patches.toml")
+    a, b = truck_tire_patch(Vehicle(config.vehicle).static_wheel_load, 0.7e6)
+    p = config.pavement
+    np.testing.assert_allclose([p.patch_a1, p.patch_a2, p.patch_a3, p.patch_a4], a, atol=1e-4)
+    np.testing.assert_allclose([p.patch_b1, p.patch_b2, p.patch_b3, p.patch_b4], b, atol=1e-4)

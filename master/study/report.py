@@ -26,6 +26,7 @@ import numpy as np
 
 from vrcommon.errors import ParameterError
 from ..config import SECTION_OF, load_config
+from .damage import damage_study
 from .sweep import failed, plot_sweep, sweep
 
 #: the paper's baseline responses, MA1 (m/s^2) and MZr (mm)
@@ -352,7 +353,30 @@ def _shown(fig, value):
     return f"{float(value) * fig.scale:g}"
 
 
-def _document(meta, baseline, conclusions, figures):
+def _damage_blocks(damage):
+    """The pavement engineer's section: strain, DLC and fatigue damage of the
+    dynamic and the static-load runs (master.study.damage), and its figure."""
+    b = [("h2", "Beyond the paper: strain, dynamic load coefficient and fatigue damage")]
+    b.append(("p", "The truck with its static wheel loads on the plate, on contact patches "
+                   "(master/data/truck_patches.toml), against the same truck on a smooth road "
+                   "(loads at their static values). Strain at the bottom of the asphalt, "
+                   "tension positive; damage by rainflow and the Asphalt Institute's transfer "
+                   "function (docs/MODEL.md section 11)."))
+    rows = []
+    for name, s in damage.items():
+        rows.append([name, f"{s['MZr']:.4f}", f"{s['tire_max_strain_ue']:.2f}",
+                     f"{s['max_strain_ue']:.2f}",
+                     ", ".join(f"{s[f'DLC{i}']:.4f}" for i in range(1, 5)),
+                     f"{s['damage_per_pass']:.3g}" if s["damage_per_pass"] else "none",
+                     f"{s['passes_to_failure']:.3g}" if s["passes_to_failure"] else "none"])
+    b.append(("table", ["loads", "MZr (mm)", "strain under the tires (ue, max)",
+                        "max tensile strain (ue)", "DLC1..4", "damage per pass",
+                        "passes to failure"], rows))
+    b.append(("img", "damage/damage.png", "fatigue damage along x, dynamic and static loads"))
+    return b
+
+
+def _document(meta, baseline, conclusions, figures, damage=None):
     """The report as a list of blocks: ('h1'|'h2'|'h3'|'p', text),
     ('table', header, rows), ('img', src, alt), ('link', text, href)."""
     b = [("h1", "Parameter study of Li, Lu & Li (2011), figs. 2-11")]
@@ -409,6 +433,8 @@ def _document(meta, baseline, conclusions, figures):
                     row["status"] + (f": {row['error']}" if row["error"] else "")]
                    for row in rows]))
         b.append(("link", "data (CSV)", f"{fig.slug}/sweep.csv"))
+    if damage:
+        b.extend(_damage_blocks(damage))
     return b
 
 
@@ -525,6 +551,11 @@ def paper(out_dir="report", quick=False, jobs=None, scheduler=None):
     baseline = dict(viscoelastic=rows[0], elastic=rows[1])
     runs, bad = len(rows), len(failed(rows))
 
+    log(f"strain and fatigue damage, dynamic and static loads -> {out / 'damage'}")
+    (out / "damage").mkdir(exist_ok=True)
+    damage = damage_study(base, out / "damage" / "damage.png")
+    runs += len(damage)
+
     figures, stats = [], {}
     for fig in FIGURES:
         values = fig.values(points)
@@ -558,11 +589,13 @@ def paper(out_dir="report", quick=False, jobs=None, scheduler=None):
                 date=datetime.datetime.now().strftime("%Y-%m-%d %H:%M"),
                 machine=f"{platform.machine()}, {os.cpu_count()} cores, "
                         f"{'Dask ' + scheduler if scheduler else f'{jobs or os.cpu_count()} jobs'}")
-    blocks = _document(meta, baseline, conclusions, figures)
+    blocks = _document(meta, baseline, conclusions, figures, damage)
     (out / "report.md").write_text(render_markdown(blocks))
     (out / "index.html").write_text(render_html(blocks))
     return dict(html=str(out / "index.html"), markdown=str(out / "report.md"), quick=quick,
                 wall_s=wall, runs=runs, failed=bad,
                 baseline={k: dict(MA1=v["MA1"], MZr=v["MZr"], status=v["status"])
                           for k, v in baseline.items()},
-                stats=stats, conclusions=conclusions)
+                stats=stats, conclusions=conclusions,
+                damage={k: {key: v for key, v in d.items() if key != "damage_profile"}
+                        for k, d in damage.items()})
