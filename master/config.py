@@ -60,10 +60,10 @@ def step_count(duration, step, name="dt"):
 
 #: the automatic line of strain points: its spacing (m) and how far (m) it
 #: stays from where the front tire is at run_in and the rear tire at the end
-#: (about four characteristic lengths (D/K)^(1/4) of the paper's plate: the
-#: strain basin of a tire reaches about 2 m)
+#: (about seven characteristic lengths (D/K)^(1/4) of the paper's plate: at 2 m
+#: the static-load damage still fell over the line's last metre)
 STRAIN_LINE_SPACING = 0.1
-STRAIN_LINE_MARGIN = 2.0
+STRAIN_LINE_MARGIN = 3.5
 
 
 def with_strain_line(config):

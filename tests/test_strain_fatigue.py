@@ -156,9 +156,9 @@ def test_automatic_line_covers_the_stretch_both_axles_cross():
     config = with_strain_line(load_config())
     p, v = config.pavement, config.vehicle
     # front tire at 283.29 + 5 m at run_in, rear at 278.52 + 40 m at the end
-    assert p.strain_points == 263 and p.strain_y == v.y0 - v.df
-    assert p.strain_x0 == pytest.approx(v.x0 + v.l1 + v.v * 0.5 + 2.0)
-    assert p.strain_x1 <= v.x0 - v.l2 + v.v * 4.0 - 2.0
+    assert p.strain_points == 233 and p.strain_y == v.y0 - v.df
+    assert p.strain_x0 == pytest.approx(v.x0 + v.l1 + v.v * 0.5 + 3.5)
+    assert p.strain_x1 <= v.x0 - v.l2 + v.v * 4.0 - 3.5
     short = with_strain_line(load_config(overrides=["duration=1"]))
     assert short.pavement.strain_points == 0                   # no stretch in 1 s
 
