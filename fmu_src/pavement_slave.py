@@ -20,11 +20,15 @@ loop with the vehicle (loop gain kt R_ii, about 2e-3). At exitInitializationMode
 mode) the plate starts at rest in static equilibrium under the input forces;
 the outputs at the start time are set.
 """
+import numpy as np
+
 from vrcommon.integrators import check_stable_step
 from pavement_fmu import Pavement as PavementModel, PavementParams
 # pythonfmu's loader finds the slave class by matching "class X(Fmi2Slave):"
 # in this file, so the shared base goes by that name here
-from fmu_src.common import ModelSlave as Fmi2Slave, Signal, tire_names
+from fmu_src.common import TIME_SLACK, ModelSlave as Fmi2Slave, Signal, tire_names
+from pavement_fmu.fatigue import damage_along_line
+from pavement_fmu.strain import strain_microstrain
 
 #: contact points of the default vehicle at t = 0 (x0 = 280 m + (l1, -l2), y0 =
 #: 12 m + (-df, -dr, df, dr)), so the FMU runs alone on the default plate
@@ -51,6 +55,10 @@ def _feedthrough():
         deps[f"zc{i + 1}"] = tuple(dict.fromkeys(surface + deflection))
         deps[f"vzc{i + 1}"] = surface + (vxt[i],)
         deps[f"w{i + 1}"] = deflection
+        # the strain tail: every tire's force and position (issue 15)
+        for name in ("epsx", "epsy", "eps"):
+            deps[f"{name}{i + 1}"] = tail
+    deps["damage_per_pass"] = deps["line_max_strain_ue"] = tail
     return deps
 
 
@@ -70,6 +78,18 @@ class Pavement(Fmi2Slave):
                "roughness minus deflection"),
         Signal("vzc", "m/s", "rate of the road surface elevation under tire {i} ({tire})"),
         Signal("w", "m", "plate deflection under tire {i} ({tire}), down positive"),
+        Signal("epsx", "1", "longitudinal strain (microstrain, tension positive) at depth "
+               "strain_depth (0: the bottom of the asphalt) under the centre of tire {i} "
+               "({tire})"),
+        Signal("epsy", "1", "transverse strain (microstrain, tension positive) at depth "
+               "strain_depth under the centre of tire {i} ({tire})"),
+        Signal("eps", "1", "the larger of epsx{i} and epsy{i} (microstrain)"),
+        Signal("damage_per_pass", "1", "the largest Miner fatigue damage over the line of "
+               "strain output points (strain_points > 0), from the run's strain history; "
+               "set at the stop time of fmi2SetupExperiment (0 before, and without a line)",
+               (0.0,)),
+        Signal("line_max_strain_ue", "1", "the largest tensile strain on the line of strain "
+               "output points over the run (microstrain); set with damage_per_pass", (0.0,)),
     )
     feedthrough = _feedthrough()
 
@@ -88,6 +108,7 @@ class Pavement(Fmi2Slave):
 
     def start_model(self, u):
         force, x, y, vx = u
+        self._last_inputs = u
         self.model.start(force, x, y)
         return self.model.contact(x, y, vx, force)
 
@@ -98,13 +119,28 @@ class Pavement(Fmi2Slave):
 
     def substep(self, h, t, u):
         force, x, y, vx = u
+        self._last_inputs = u
         self.model.predict(h)
         contact = self.model.contact(x, y, vx, force)
         self.model.accept(force, x, y)
         return contact
 
     def publish(self, t, contact):
-        self.write_outputs(*contact)        # zc, vzc, w
+        force, x, y, _ = self._last_inputs
+        # 0 without ``strain``, as the model's
+        strain = (strain_microstrain(*self.model.tire_strain(x, y, force))
+                  if self.model.strain is not None else np.zeros(12))
+        self.write_outputs(*contact, strain, self._fatigue(t))    # zc, vzc, w, eps..., damage
+
+    def _fatigue(self, t):
+        """(damage_per_pass, line_max_strain_ue): from the line's history at
+        the stop time (rainflow over the whole history, once), else 0."""
+        stop = self._stop_time
+        if self.model.params.strain_points == 0 or stop is None or \
+                t < stop - TIME_SLACK * max(abs(stop), 1.0):
+            return [0.0, 0.0]
+        damage, peak = damage_along_line(self.model.strain_history(), self.model.params)
+        return [float(damage.max()), peak * 1e6]
 
     def get_model_state(self):
         return self.model.get_state()

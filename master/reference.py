@@ -17,9 +17,11 @@ from vrcommon.integrators import check_stable_step
 from vehicle_fmu import Vehicle
 from pavement_fmu import Pavement
 from . import interrupts
-from .config import step_count
+from .config import step_count, with_strain_line
 from .coupling import YieldingTires, consistent_start
-from .results import Recorder, recorded_run, run_summary
+from pavement_fmu.fatigue import damage_along_line
+from .results import (Recorder, fatigue_summary, recorded_run, run_summary,
+                      strain_microstrain)
 
 
 def preroll_vehicle(vehicle, road, duration, dt):
@@ -116,21 +118,27 @@ class ReferenceSolver:
 
     def record(self, recorder):
         z = self.vehicle.state.z
+        x, y, _ = self.vehicle.contact_positions(self.t)
+        strain = strain_microstrain(*self.pavement.tire_strain(x, y, self.force))
         recorder.append_row([self.t, *z, self.vehicle.body_acceleration(), *self.force,
-                             *self.w, *self.zc])
+                             *self.w, *self.zc, *strain])
 
 
-def run_reference(config, recorder=None, sink=None, progress=None):
+
+def run_reference(config, recorder=None, sink=None, progress=None, profile=False):
     """Run the reference solver over config.simulation.duration.
 
     Returns (rows, summary) with the structured result array and a dict with
     MA1 (m/s^2), MZr (mm), wall_s, steps, modes. ``sink``: a
     master.results.CsvStream the rows are streamed to (with a new recorder);
     ``progress``: a master.progress.RunProgress shown as the run goes.
+    ``profile``: the summary also holds ``damage_profile``, (x (m), damage
+    per pass) along the line of strain output points (master.study.damage).
     On a failure or an interruption (master.interrupts) the exception gets
     ``.rows``, the rows recorded so far, all handed to the sink, and is
     re-raised.
     """
+    config = with_strain_line(config)
     sim = config.simulation
     steps = step_count(sim.duration, sim.dt)
     wall0 = _time.perf_counter()
@@ -144,7 +152,12 @@ def run_reference(config, recorder=None, sink=None, progress=None):
             solver.record(recorder)
     wall = _time.perf_counter() - wall0
     rows = recorder.rows()
-    summary = dict(run_summary(rows, config, solver.vehicle.static_wheel_load), wall_s=wall,
+    damage, peak = damage_along_line(solver.pavement.strain_history(), config.pavement)
+    summary = dict(run_summary(rows, config, solver.vehicle.static_wheel_load,
+                               fatigue_summary(damage, peak, config.pavement)),
+                   wall_s=wall,
                    steps=steps,
                    modes=solver.pavement.mode_count, dt=sim.dt, duration=sim.duration)
+    if profile:
+        summary["damage_profile"] = (solver.pavement.strain.line_x.copy(), damage)
     return rows, summary
