@@ -25,8 +25,10 @@ beyond MAX_SUBSTEPS sub-steps, a state that is not this instance's) is
 refused with ``refuse``: nothing changes and the FMU's loader
 (fmu_src/native/fmu_loader.c) returns fmi2Error with the message.
 exitInitializationMode (and an output read in initialization mode) ignore a
-return value in pythonfmu 0.7.0, so a failure there is an exception, returned
-as fmi2Fatal with the exception's message in the log; see
+return value in pythonfmu 0.7.0: a parameter the model refuses (ParameterError:
+out of range, a road file that cannot be used) is refused there as above
+(fmi2Error with the message); any other failure is an exception, returned as
+fmi2Fatal with the exception's message in the log; see
 ModelSlave._raise_to_host for what keeps the host alive after it. The loader
 forwards errors and warnings to the host whether or not logging is on, the
 rest only with loggingOn = true. A successful start logs, at fmi2OK, the
@@ -40,11 +42,12 @@ from dataclasses import dataclass
 from xml.etree.ElementTree import Element, SubElement
 
 import numpy as np
-from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
+from pythonfmu import (Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real,
+                       String)
 from pythonfmu.enums import Fmi2Status
 
 from fmu_src import state_codec
-from vrcommon.errors import SimulationError, VrcosimError
+from vrcommon.errors import ParameterError, SimulationError, VrcosimError
 from vrcommon.params import describe_range, field_specs, spec, validate
 
 TIRES = 4
@@ -244,7 +247,7 @@ class ModelSlave(Fmi2Slave):
             self._units[name] = unit
 
     def _register_parameter(self, cls, name, meta):
-        kind = {float: Real, int: Integer, bool: Boolean}[meta["kind"]]
+        kind = {float: Real, int: Integer, bool: Boolean, str: String}[meta["kind"]]
         desc = f"{meta['description']}; allowed: {describe_range(meta)}"
         default = next(f.default for f in dataclasses.fields(cls) if f.name == name)
         var = kind(name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
@@ -302,12 +305,17 @@ class ModelSlave(Fmi2Slave):
         if self.model is not None and values == self._built_from:
             return
         self.model = None
-        self.params = [cls(**{name: getattr(self, name) for name in field_specs(cls)})
-                       for cls in self.all_parameter_classes()]
+        self.params = [cls(**self.parameter_values(cls)) for cls in self.all_parameter_classes()]
         self._step = self.params[-1].step
         self.model = self.make_model(*self.params[:-1])
         self._stable_step = self.model.max_stable_step()
         self._built_from = values
+
+    def parameter_values(self, cls):
+        """{name: value} of the FMI parameters of dataclass ``cls``, as the
+        model is built from them (a slave may resolve them, e.g. a file's
+        name in the FMU's resources)."""
+        return {name: getattr(self, name) for name in field_specs(cls)}
 
     @property
     def step_size(self):
@@ -360,6 +368,11 @@ class ModelSlave(Fmi2Slave):
         if not self._refused_parameter_change("setBoolean", vrs):
             super().set_boolean(vrs, values)
 
+    def set_string(self, vrs, values):
+        self._check_references("setString", vrs)
+        if not self._refused_parameter_change("setString", vrs):
+            super().set_string(vrs, values)
+
     def _refused_parameter_change(self, call, vrs):
         """Whether the call sets a fixed parameter after initialization (then
         it is refused, and none of its values is set)."""
@@ -411,6 +424,13 @@ class ModelSlave(Fmi2Slave):
             self._failure = None
             self._check_finite()
             self._start_key = key
+        except ParameterError as exc:
+            # a parameter (or a file it names) that cannot be used: the call
+            # is refused, fmi2Error with the message; the instance is kept
+            self.model = self._start_key = None
+            self._failure = f"{when} failed: {describe_error(exc)}"
+            refuse(self._failure)
+            return
         except Exception as exc:
             self.model = self._start_key = None
             self._failure = f"{when} failed: {describe_error(exc)}"

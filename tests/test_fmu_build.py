@@ -58,7 +58,7 @@ def test_every_parameter_is_an_fmi_parameter_with_unit_and_description(fmus, nam
         v = variables[field.name]
         kind = field.metadata["kind"]
         assert v.causality == "parameter" and v.variability == "fixed"
-        assert v.type == {float: "Real", int: "Integer", bool: "Boolean"}[kind]
+        assert v.type == {float: "Real", int: "Integer", bool: "Boolean", str: "String"}[kind]
         assert field.metadata["description"] in v.description
         if kind is float:
             assert v.unit == field.metadata["unit"] and v.unit in units

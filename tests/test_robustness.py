@@ -1,9 +1,9 @@
 """Bad input and faults, through the FMI interface, the master and the command
 line; and property-based checks of the models over valid parameter sets.
 
-* A non-physical parameter fails exitInitializationMode (fmi2Fatal, the only
-  failure pythonfmu 0.7.0 can return there, see fmu_src/common.py) with a
-  message naming the parameter and the allowed range; the host goes on.
+* A non-physical parameter fails exitInitializationMode (fmi2Error, refused
+  through the FMU's loader, see fmu_src/common.py) with a message naming the
+  parameter and the allowed range; the host goes on.
 * A non-finite input, a bad step or a diverging state fails doStep
   (fmi2Discard) with a message naming the time and the cause; no output is
   ever a silent NaN, and a state saved before the failure goes on.
@@ -37,7 +37,7 @@ from limits import HANG_TIMEOUT_S
 
 ROOT = Path(__file__).resolve().parent.parent
 SMALL_MODES = dict(NM=40, NN=8)
-FMI_DISCARD, FMI_FATAL = 2, 4
+FMI_DISCARD, FMI_ERROR, FMI_FATAL = 2, 3, 4
 #: a small coupled run for the command line (about 1 s)
 CLI_SMALL = ["--set", "dt=2e-4", "--set", "NM=40", "--set", "NN=8", "--set", "preroll=0.5", "--duration", "0.2",
              "--set", "run_in=0.1"]
@@ -67,7 +67,7 @@ def test_non_physical_parameter_fails_initialization_naming_it_and_its_range(
         instance, name, parameter, value):
     meta = SPECS[name][parameter]
     inst = instance(name).start({**_small(name), parameter: value}, exit=False)
-    assert inst.failing("exitInitializationMode") == FMI_FATAL
+    assert inst.failing("exitInitializationMode") == FMI_ERROR
     log = inst.log_text()
     assert f"parameter {parameter}={value!r}" in log
     assert describe_range(meta) in log            # e.g. "> 0.0", "in (-1.0, 0.5)", ">= 1"
@@ -89,7 +89,7 @@ def test_step_above_the_stability_limit_is_refused_with_the_largest_stable_step(
         instance, name, model):
     limit = model().max_stable_step()
     inst = instance(name).start({**_small(name), "step": 1.01 * limit}, exit=False)
-    assert inst.failing("exitInitializationMode") == FMI_FATAL
+    assert inst.failing("exitInitializationMode") == FMI_ERROR
     assert "parameter step=" in inst.log_text()
     assert f"largest stable step {limit:.6g} s" in inst.log_text()
     ok = instance(name).start({**_small(name), "step": 0.99 * limit}, exit=False)

@@ -16,14 +16,16 @@ FMI_INTEGER_MIN, FMI_INTEGER_MAX = -2**31, 2**31 - 1
 
 
 def spec(default, unit, description, low=None, high=None, low_open=False, high_open=False,
-         kind=float):
+         kind=float, names=None):
     """A dataclass field carrying unit, description and the allowed range.
 
     ``low``/``high`` bound the value (inclusive unless ``*_open``); ``kind`` is
-    float, int or bool.
+    float, int, bool or str (a string: any text, e.g. a file's path).
+    ``names`` ({name: int}, kind int only) are words the value may also be
+    given as (``road = "file"`` for 2); the value stays the integer.
     """
     meta = dict(unit=unit, description=description, low=low, high=high,
-                low_open=low_open, high_open=high_open, kind=kind)
+                low_open=low_open, high_open=high_open, kind=kind, names=names or {})
     return dataclasses.field(default=default, metadata=meta)
 
 
@@ -32,6 +34,11 @@ def describe_range(meta):
     low, high = meta["low"], meta["high"]
     if meta["kind"] is bool:
         return "true or false"
+    if meta["kind"] is str:
+        return "a string"
+    if meta.get("names"):
+        words = ", ".join(f"{value} {name}" for name, value in meta["names"].items())
+        return f"one of {words}"
     if low is not None and high is not None:
         left = "(" if meta["low_open"] else "["
         right = ")" if meta["high_open"] else "]"
@@ -56,13 +63,22 @@ def check_value(name, value, meta):
         if isinstance(value, str) and value.lower() in ("true", "false", "1", "0"):
             return value.lower() in ("true", "1")
         raise ParameterError(f"parameter {name}={value!r}: must be true or false")
+    if kind is str:
+        if not isinstance(value, str):
+            raise ParameterError(f"parameter {name}={value!r}: must be a string")
+        return value
     if kind is int:
+        names = meta.get("names") or {}
+        if isinstance(value, str) and value.strip().lower() in names:
+            value = names[value.strip().lower()]
         if isinstance(value, bool) or not (isinstance(value, int) or
                                            (isinstance(value, float) and value.is_integer())):
             try:
                 value = int(str(value))
             except ValueError:
-                raise ParameterError(f"parameter {name}={value!r}: must be an integer") from None
+                words = "".join(f", {word}" for word in names)
+                raise ParameterError(f"parameter {name}={value!r}: must be an integer"
+                                     + (f" or one of{words[1:]}" if names else "")) from None
         value = int(value)
         if not FMI_INTEGER_MIN <= value <= FMI_INTEGER_MAX:
             # Python's int has no bound, but the value must pass through an

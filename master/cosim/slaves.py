@@ -132,14 +132,15 @@ class FMUSlave:
     def set_values(self, values):
         """Set parameters or inputs by name, each with its FMI type."""
         by_type = {"Real": ({}, "setReal"), "Integer": ({}, "setInteger"),
-                   "Boolean": ({}, "setBoolean")}
+                   "Boolean": ({}, "setBoolean"), "String": ({}, "setString")}
         for name, value in values.items():
             if name not in self.variables:
                 raise ParameterError(f"{self.name} has no variable {name!r}")
             by_type[self.variables[name].type][0][name] = value
         for group, setter in by_type.values():
             if group:
-                kind = {"setReal": float, "setInteger": int, "setBoolean": bool}[setter]
+                kind = {"setReal": float, "setInteger": int, "setBoolean": bool,
+                        "setString": str}[setter]
                 self._call(setter, self._refs(list(group)), [kind(v) for v in group.values()])
 
     def enter_initialization(self, parameters, start_time=0.0, stop_time=None):

@@ -107,6 +107,8 @@ def _literal(value, kind):
         return "true" if value else "false"
     if kind == "Integer":
         return str(int(value))
+    if kind == "String":
+        return str(value)
     return repr(float(value))          # shortest text that reads back to the same double
 
 
@@ -321,7 +323,9 @@ def _set_initial(execution, index, variables, values):
               "Integer": lambda: execution.integer_initial_value(index, v.valueReference,
                                                                  int(value)),
               "Boolean": lambda: execution.boolean_initial_value(index, v.valueReference,
-                                                                 bool(value))}[v.type]()
+                                                                 bool(value)),
+              "String": lambda: execution.string_initial_value(index, v.valueReference,
+                                                               str(value))}[v.type]()
         if not ok:
             raise SimulationError(f"libcosim refused the initial value {name}={value!r}")
 
