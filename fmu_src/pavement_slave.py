@@ -19,7 +19,13 @@ so zc and w depend directly on Ft1..Ft4 and the master sees an algebraic
 loop with the vehicle (loop gain kt R_ii, about 2e-3). At exitInitializationMode (and when an output is read in initialization
 mode) the plate starts at rest in static equilibrium under the input forces;
 the outputs at the start time are set.
+
+A relative ``road_file`` (a measured profile, road = 2) names a file in the
+FMU's resources/roads folder, where ``vrcosim build`` puts the configured
+one; an absolute path is used as it is.
 """
+import os
+
 from vrcommon.integrators import check_stable_step
 from pavement_fmu import Pavement as PavementModel, PavementParams
 # pythonfmu's loader finds the slave class by matching "class X(Fmi2Slave):"
@@ -30,6 +36,8 @@ from fmu_src.common import ModelSlave as Fmi2Slave, Signal, tire_names
 #: 12 m + (-df, -dr, df, dr)), so the FMU runs alone on the default plate
 DEFAULT_X = (283.29, 278.52, 283.29, 278.52)
 DEFAULT_Y = (10.1, 10.2, 13.9, 13.8)
+#: the folder in the FMU's resources a relative road_file is looked up in
+ROADS_FOLDER = "roads"
 #: with paper_phase the rear tires (2, 4) sample the roughness from the front
 #: tire on their side, so their surface depends on that tire's x as well
 PHASE_TIRE = (1, 1, 3, 3)
@@ -72,6 +80,13 @@ class Pavement(Fmi2Slave):
         Signal("w", "m", "plate deflection under tire {i} ({tire}), down positive"),
     )
     feedthrough = _feedthrough()
+
+    def parameter_values(self, cls):
+        values = super().parameter_values(cls)
+        name = values.get("road_file")
+        if name and not os.path.isabs(name) and self.resources:
+            values["road_file"] = os.path.join(self.resources, ROADS_FOLDER, name)
+        return values
 
     def make_model(self, params):
         model = PavementModel(params)

@@ -350,7 +350,9 @@ def cmd_verify(args):
 
 def cmd_build(args):
     from .export.build import DEFAULT_DIR, build_fmus
-    for path in build_fmus(DEFAULT_DIR if args.out is None else args.out):
+    # a configured measured profile (road = 2) goes into Pavement.fmu's resources
+    pavement = _config(args, given=()).pavement if (args.config or args.overrides) else None
+    for path in build_fmus(DEFAULT_DIR if args.out is None else args.out, pavement):
         print(path)
     return 0
 
@@ -391,9 +393,16 @@ def cmd_road(args):
     import numpy as np
     from pavement_fmu.road import road_table
     from .results import CsvStream
+    from .config import traverse
     config = _config(args)
-    x, left, right = road_table(config.pavement)
-    stream = CsvStream(args.out, ("x", "r_track1", "r_track2"))
+    if not args.step > 0:
+        raise ParameterError(f"--step {args.step!r}: must be > 0 m")
+    # the plate and every x a tire reaches, pre-roll included
+    first, last = traverse(config.vehicle, config.simulation)
+    x, left, right = road_table(config.pavement, min(0.0, first),
+                                max(config.pavement.L, last), args.step)
+    # units in the header: the file reads back as a measured profile (road = 2)
+    stream = CsvStream(args.out, ("x [m]", "left [m]", "right [m]"))
     stream.write(np.column_stack([x, left, right]))
     if stream.close() is None:
         raise ConfigError(f"the profile was not written: {stream.describe_error()}")
@@ -467,6 +476,7 @@ COMMANDS = {"reference": cmd_reference, "run": cmd_run, "compare": cmd_compare,
 
 def build_parser():
     from pavement_fmu.params import EXPONENTIAL, ZHAI
+    from pavement_fmu.road import TABLE_STEP
     from .cosim.algorithms import ALGORITHMS
     from .export.toolchains import DEFAULT_CONTAINER, DEFAULT_SSP
     from .study.modes import DURATION, MAX_CUTOFF
@@ -516,6 +526,11 @@ def build_parser():
     # the folder run and compare look in, wherever vrcosim is started
     p.add_argument("--out", default=None, metavar="DIR",
                    help="default: the checkout's build/fmus (master/export/build.py DEFAULT_DIR)")
+    p.add_argument("--config", metavar="FILE.toml",
+                   help="with road = 2 (file): Pavement.fmu carries road_file in "
+                        "resources/roads/")
+    p.add_argument("--set", dest="overrides", action="append", default=[],
+                   metavar="NAME=VALUE", help="as for reference (road, road_file)")
 
     p = sub.add_parser("modes", help="smallest NM x NN whose MZr is within a target of "
                                      "the converged value")
@@ -539,7 +554,10 @@ def build_parser():
                                     "column per wheel track, m) and draw its PSD")
     _add_config_args(p)
     p.add_argument("--out", required=True, metavar="FILE.csv",
-                   help="the profile along the plate, every 0.05 m")
+                   help="the profile along the plate and the vehicle's traverse (pre-roll "
+                        "included), header 'x [m],left [m],right [m]': a road_file for road = 2")
+    p.add_argument("--step", type=float, default=TABLE_STEP, metavar="M",
+                   help=f"spacing of x (m, default {TABLE_STEP:g})")
     p.add_argument("--plot", metavar="FILE.png",
                    help="the profile and its PSD against the ISO 8608 class band")
 

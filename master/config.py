@@ -12,6 +12,7 @@ from vrcommon.errors import ConfigError, ParameterError
 from vrcommon.params import build, field_specs, spec, validate
 from vehicle_fmu.params import VehicleParams
 from pavement_fmu.params import PavementParams
+from pavement_fmu.road import FILE, read_profile
 
 PAPER_CONFIG = Path(__file__).parent / "data" / "paper.toml"
 
@@ -56,11 +57,37 @@ SECTIONS = {"vehicle": VehicleParams, "pavement": PavementParams, "simulation": 
 SECTION_OF = {name: section for section, cls in SECTIONS.items() for name in field_specs(cls)}
 
 
+def traverse(vehicle, simulation):
+    """(first, last) x (m) a tire reaches: from the rear tire at the start
+    of the pre-roll to the front tire at the end of the run,
+    x0 - l2 - v preroll to x0 + l1 + v duration."""
+    return (vehicle.x0 - vehicle.l2 - vehicle.v * simulation.preroll,
+            vehicle.x0 + vehicle.l1 + vehicle.v * simulation.duration)
+
+
+def check_traverse(config):
+    """Raise ParameterError when a measured profile (road = 2) does not
+    cover the vehicle's traverse (:func:`traverse`)."""
+    pavement = config.pavement
+    if pavement.road != FILE:
+        return
+    x, _ = read_profile(pavement.road_file, pavement.road_file_max_spacing)
+    first, last = traverse(config.vehicle, config.simulation)
+    if first < x[0] or last > x[-1]:
+        raise ParameterError(
+            f"parameter road_file={pavement.road_file!r}: the profile covers x = {x[0]:.6g} "
+            f"to {x[-1]:.6g} m, the run needs {first:.6g} to {last:.6g} m (x0 - l2 - v "
+            "preroll to x0 + l1 + v duration)")
+
+
 @dataclass(frozen=True)
 class Config:
     vehicle: VehicleParams
     pavement: PavementParams
     simulation: SimulationParams
+
+    def __post_init__(self):
+        check_traverse(self)
 
     def flat(self):
         """{name: value} of every parameter."""
@@ -147,7 +174,22 @@ def load_config(path=None, overrides=None):
     """
     values = read_toml(PAPER_CONFIG)
     if path is not None:
-        values.update(read_toml(path))
+        values.update(_files_from(read_toml(path), Path(path).parent))
     if not isinstance(overrides, dict):
         overrides = parse_overrides(overrides)
-    return config_from_values(values, overrides)
+    return config_from_values(values, _files_from(overrides, Path.cwd()))
+
+
+#: parameters that name a file
+FILE_PARAMETERS = ("road_file",)
+
+
+def _files_from(values, folder):
+    """``values`` with each relative file name made absolute from ``folder``
+    (a TOML file's own folder, the working folder for --set), so that the
+    FMUs, started elsewhere, find the same file."""
+    out = dict(values)
+    for name in FILE_PARAMETERS:
+        if isinstance(out.get(name), str) and out[name] and not Path(out[name]).is_absolute():
+            out[name] = str((folder / out[name]).absolute())
+    return out

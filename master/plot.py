@@ -90,15 +90,25 @@ def plot_road(params, x, tracks, out):
     road) into ``out`` (PNG). Returns the path."""
     from matplotlib.figure import Figure
     from scipy.signal import welch
-    from pavement_fmu.road import ISO8608, iso_level, iso_psd
+    from pavement_fmu.road import ISO8608, ISO_CLASS_GD0, ISO_CLASS_NAMES, iso_level, iso_psd
     fig = Figure(figsize=(10, 7), layout="constrained")
     top, bottom = fig.subplots(2, 1)
     step = x[1] - x[0]
     for k, r in enumerate(tracks):
-        top.plot(x, r * 1e3, lw=0.7, label=f"track {k + 1}")
+        side = ("left", "right")[k]
+        top.plot(x, r * 1e3, lw=0.7, label=f"track {k + 1} ({side})")
         f, P = welch(r, fs=1.0 / step, nperseg=min(len(r), 4096))
         bottom.loglog(f[1:], P[1:], lw=0.8, label=f"track {k + 1} (Welch)")
-    if params.road == ISO8608:
+    if params.road != ISO8608:
+        # the classes' limits (w = 2), to classify a measured profile by eye
+        n = np.geomspace(max(f[1], 1e-3), f[-1], 50)
+        for k, name in enumerate(ISO_CLASS_NAMES):
+            upper = 2.0 * ISO_CLASS_GD0[k + 1]
+            bottom.loglog(n, iso_psd(n, upper, 2.0), color="0.6", lw=0.6,
+                          label="ISO 8608 class limits A..H" if k == 0 else None)
+            bottom.annotate(name, (n[-1], iso_psd(n[-1], upper / 2, 2.0)), fontsize="x-small",
+                            color="0.4")
+    else:
         n = np.geomspace(params.road_n_min, params.road_n_max, 50)
         level = iso_level(params)
         for factor, style in ((1.0, "k-"), (0.5, "k:"), (2.0, "k:")):

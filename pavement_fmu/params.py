@@ -6,7 +6,7 @@ A_r, NM and NN are not given by the paper: see docs/MODEL.md.
 from dataclasses import dataclass
 
 from vrcommon.params import spec, validate
-from .road import SINE, check_road
+from .road import ROAD_NAMES, SINE, check_road
 
 POS = dict(low=0.0, low_open=True)
 NONNEG = dict(low=0.0)
@@ -41,9 +41,10 @@ class PavementParams:
     beta7: float = spec(0.01, "1/m2", "foundation cubic coefficient, eq. (6)", **NONNEG)
     A_r: float = spec(3.4e-3, "m", "road roughness amplitude (not in the paper)", **NONNEG)
     L0: float = spec(2.3, "m", "road roughness wavelength", **POS)
-    road: int = spec(SINE, "", "road profile: 0 the paper's sinusoid A_r sin(2 pi x / L0), "
-                     "1 an ISO 8608 random profile (road_class or road_Gd0, road_waviness, "
-                     "road_n_min..road_n_max, road_seed)", low=0, high=1, kind=int)
+    road: int = spec(SINE, "", "road profile: 0 (sine) the paper's sinusoid A_r sin(2 pi x / "
+                     "L0), 1 (iso8608) an ISO 8608 random profile (road_class or road_Gd0, "
+                     "road_waviness, road_n_min..road_n_max, road_seed), 2 (file) a measured "
+                     "profile from road_file", low=0, high=2, kind=int, names=ROAD_NAMES)
     road_class: int = spec(3, "", "ISO 8608 class 1..8 for A..H (Gd(n0) the class's geometric "
                            "mean: 16e-6 m3 for A, times 4 a class); road = 1",
                            low=1, high=8, kind=int)
@@ -63,6 +64,13 @@ class PavementParams:
     road_independent_tracks: bool = spec(True, "", "the two wheel tracks (tires 1-2, 3-4) "
                                          "have independent phases (false: the same profile); "
                                          "road = 1", kind=bool)
+    road_file: str = spec("", "", "measured profile, road = 2: a CSV file with the header "
+                          "'x [m],left [m],right [m]' (units m or mm; one elevation column for "
+                          "both tracks), x increasing; an absolute path, or relative: to the "
+                          "working folder (in Pavement.fmu: to its resources/roads folder)",
+                          kind=str)
+    road_file_max_spacing: float = spec(0.25, "m", "largest spacing of road_file's x; a larger "
+                                        "one is a gap, refused; road = 2", **POS)
     NM: int = spec(729, "", "number of sine modes along x (with the static tail, c = 2 of "
                    "docs/MODEL.md section 7: MZr within 0.1 % of converged)", low=1, kind=int)
     NN: int = spec(29, "", "number of sine modes along y", low=1, kind=int)

@@ -1,17 +1,25 @@
 """Road roughness: a property of the road surface, sampled at each tire.
 
-Two kinds (pavement parameter ``road``): the paper's sinusoid
-(:class:`RoadProfile`) and a random profile of ISO 8608's displacement
-spectrum (:class:`IsoRoad`). Both give the elevation r (m, up positive)
-and slope dr/dx at the four tires; the rate a tire sees is the slope times
-its speed. docs/MODEL.md section 2 has the choices.
+Three kinds (pavement parameter ``road``): the paper's sinusoid
+(:class:`RoadProfile`), a random profile of ISO 8608's displacement
+spectrum (:class:`IsoRoad`) and a measured profile read from a CSV file
+(:class:`FileRoad`). Each gives the elevation r (m, up positive) and slope
+dr/dx at the four tires; the rate a tire sees is the slope times its speed.
+docs/MODEL.md section 2 has the choices.
 """
+import csv
+import functools
+import math
+import os
+
 import numpy as np
 
-from vrcommon.errors import ParameterError
+from vrcommon.errors import ParameterError, SimulationError
 
 #: values of the pavement parameter ``road``
-SINE, ISO8608 = 0, 1
+SINE, ISO8608, FILE = 0, 1, 2
+#: the words ``road`` may also be given as (TOML, --set)
+ROAD_NAMES = {"sine": SINE, "iso8608": ISO8608, "file": FILE}
 #: ISO 8608 classes A..H: geometric mean of the displacement PSD Gd(n0) at
 #: n0 = 0.1 cycles/m (m^3); the class band is a factor 2 either side
 ISO_CLASS_GD0 = {k + 1: 16e-6 * 4.0 ** k for k in range(8)}
@@ -69,6 +77,19 @@ class RoadProfile:
         return self.elevation(x), self.slope(x) * np.asarray(vx, dtype=float)
 
 
+def hermite(t, h, r0, r1, s0, s1):
+    """The cubic Hermite interpolant on a cell of length h (m) with values
+    r0, r1 (m) and slopes s0, s1 (1) at its ends, at the fractions t in
+    [0, 1] of the cell: (r in m, dr/dx). Arrays broadcast."""
+    d0, d1 = s0 * h, s1 * h
+    t2, t3 = t * t, t * t * t
+    r = ((2 * t3 - 3 * t2 + 1) * r0 + (t3 - 2 * t2 + t) * d0 + (-2 * t3 + 3 * t2) * r1
+         + (t3 - t2) * d1)
+    slope = ((6 * t2 - 6 * t) * (r0 - r1) + (3 * t2 - 4 * t + 1) * d0
+             + (3 * t2 - 2 * t) * d1) / h
+    return r, slope
+
+
 def iso_level(params):
     """Gd(n0) (m^3) of the configured ISO road: ``road_Gd0`` when set (> 0),
     else the geometric mean of class ``road_class``."""
@@ -80,7 +101,31 @@ def iso_psd(n, level, waviness):
     return level * (np.asarray(n, dtype=float) / ISO_N0) ** (-waviness)
 
 
-class IsoRoad:
+class InterpolatedRoad:
+    """What a profile held as samples gives the pavement; a subclass
+    provides ``_interpolate(x, tracks) -> (r in m, dr/dx)`` at positions x
+    (m) on the wheel tracks ``tracks`` (0 or 1 each)."""
+
+    def track_elevation(self, x, track):
+        """r (m) along one wheel track (0 or 1) at the positions x (m)."""
+        x = np.atleast_1d(np.asarray(x, dtype=float))
+        return self._interpolate(x, np.full(x.size, track))[0]
+
+    def elevation(self, x):
+        """r at the four tires (m)."""
+        return self._interpolate(x, TRACK_OF_TIRE)[0]
+
+    def slope(self, x):
+        """dr/dx at the four tires (1)."""
+        return self._interpolate(x, TRACK_OF_TIRE)[1]
+
+    def rigid_surface(self, x, vx):
+        """r (m) and dr/dt (m/s) at the tires moving at vx (m/s)."""
+        r, slope = self._interpolate(x, TRACK_OF_TIRE)
+        return r, slope * np.asarray(vx, dtype=float)
+
+
+class IsoRoad(InterpolatedRoad):
     """Random profile of ISO 8608's displacement spectrum by harmonic
     superposition (docs/MODEL.md section 2):
 
@@ -150,57 +195,177 @@ class IsoRoad:
         """(r, dr/dx) at positions x (m) on the given tracks, cubic Hermite."""
         u = np.asarray(x, dtype=float) / self.grid_step
         cell = np.floor(u)
-        t = u - cell
         i = cell.astype(np.int64) % self._r.shape[1]
         j = (i + 1) % self._r.shape[1]
-        h = self.grid_step
-        r0, r1 = self._r[tracks, i], self._r[tracks, j]
-        d0, d1 = self._slope[tracks, i] * h, self._slope[tracks, j] * h
-        t2, t3 = t * t, t * t * t
-        r = ((2 * t3 - 3 * t2 + 1) * r0 + (t3 - 2 * t2 + t) * d0 + (-2 * t3 + 3 * t2) * r1
-             + (t3 - t2) * d1)
-        slope = ((6 * t2 - 6 * t) * (r0 - r1) + (3 * t2 - 4 * t + 1) * d0
-                 + (3 * t2 - 2 * t) * d1) / h
-        return r, slope
-
-    def track_elevation(self, x, track):
-        """r (m) along one wheel track (0 or 1) at the positions x (m)."""
-        x = np.atleast_1d(np.asarray(x, dtype=float))
-        return self._interpolate(x, np.full(x.size, track))[0]
+        return hermite(u - cell, self.grid_step, self._r[tracks, i], self._r[tracks, j],
+                       self._slope[tracks, i], self._slope[tracks, j])
 
     def exact_elevation(self, x, track):
         """r (m) along one track by the direct sum of the harmonics."""
         x = np.atleast_1d(np.asarray(x, dtype=float))
         return np.cos(np.outer(x, self._omega) + self.phases[track]) @ self.amplitudes
 
-    def elevation(self, x):
-        """r at the four tires (m)."""
-        return self._interpolate(x, TRACK_OF_TIRE)[0]
-
-    def slope(self, x):
-        """dr/dx at the four tires (1)."""
-        return self._interpolate(x, TRACK_OF_TIRE)[1]
-
-    def rigid_surface(self, x, vx):
-        """r (m) and dr/dt (m/s) at the tires moving at vx (m/s)."""
-        r, slope = self._interpolate(x, TRACK_OF_TIRE)
-        return r, slope * np.asarray(vx, dtype=float)
-
     def variance(self):
         """sum A_k^2 / 2 (m^2): the profile's mean square over a period."""
         return 0.5 * float(np.sum(self.amplitudes ** 2))
+
+
+#: units a profile file's header may give a column in, and their size (m)
+FILE_UNITS = {"m": 1.0, "mm": 1e-3}
+
+
+def _file_error(path, message):
+    return ParameterError(f"parameter road_file={str(path)!r}: {message}")
+
+
+def _header_column(field, path):
+    """('name', metres per unit) of a header field ``name [unit]``."""
+    name, bracket, rest = field.strip().partition("[")
+    unit, closing, tail = rest.partition("]")
+    if not bracket or not closing or tail.strip() or not name.strip():
+        raise _file_error(path, f"header field {field.strip()!r} is not 'name [unit]' (the "
+                                f"header is e.g. 'x [m],left [m],right [m]')")
+    if unit.strip() not in FILE_UNITS:
+        raise _file_error(path, f"header field {field.strip()!r}: unit {unit.strip()!r} is "
+                                f"not one of {', '.join(FILE_UNITS)}")
+    return name.strip(), FILE_UNITS[unit.strip()]
+
+
+@functools.lru_cache(maxsize=8)
+def _read_profile(path, _mtime_ns, _size, max_spacing):
+    """read_profile's work, cached by the file's absolute path, time and size."""
+    try:
+        with open(path, newline="", encoding="utf-8") as fh:
+            lines = list(enumerate(csv.reader(fh), start=1))
+    except FileNotFoundError:
+        raise _file_error(path, "no such file") from None
+    except UnicodeDecodeError:
+        raise _file_error(path, "not a UTF-8 text file") from None
+    except (OSError, csv.Error) as exc:
+        raise _file_error(path, f"cannot be read ({getattr(exc, 'strerror', None) or exc})") \
+            from None
+    rows = [(n, fields) for n, fields in lines
+            if fields and any(f.strip() for f in fields) and not fields[0].lstrip().startswith("#")]
+    if not rows:
+        raise _file_error(path, "the file holds no header (e.g. 'x [m],left [m],right [m]')")
+    (_, header), data = rows[0], rows[1:]
+    columns = [_header_column(field, path) for field in header]
+    if columns[0][0] != "x" or len(columns) not in (2, 3):
+        raise _file_error(path, f"the header names {len(columns)} columns "
+                                f"{[name for name, _ in columns]}: it must be x, then one "
+                                "elevation column (both wheel tracks) or two (left: tires "
+                                "1-2, right: tires 3-4)")
+    if len(data) < 2:
+        raise _file_error(path, f"{len(data)} data row(s); a profile needs at least two")
+    values = np.empty((len(data), len(columns)))
+    for k, (n, fields) in enumerate(data):
+        if len(fields) != len(columns):
+            raise _file_error(path, f"line {n} has {len(fields)} fields, the header "
+                                    f"{len(columns)}")
+        for c, field in enumerate(fields):
+            try:
+                value = float(field)
+            except ValueError:
+                raise _file_error(path, f"line {n}: {field.strip()!r} is not a number") from None
+            if not math.isfinite(value):
+                raise _file_error(path, f"line {n}: {columns[c][0]} = {field.strip()} is not "
+                                        "finite")
+            values[k, c] = value
+    values *= [scale for _, scale in columns]
+    x = values[:, 0]
+    step = np.diff(x)
+    if not (step > 0).all():
+        k = int(np.flatnonzero(step <= 0)[0])
+        raise _file_error(path, f"line {data[k + 1][0]}: x = {x[k + 1]:.9g} m does not come "
+                                f"after {x[k]:.9g} m (x must increase strictly)")
+    if (step > max_spacing).any():
+        k = int(np.argmax(step > max_spacing))
+        raise _file_error(path, f"a gap between lines {data[k][0]} and {data[k + 1][0]}: x "
+                                f"from {x[k]:.9g} to {x[k + 1]:.9g} m, more than "
+                                f"road_file_max_spacing = {max_spacing:g} m")
+    tracks = values[:, [1, 1]] if len(columns) == 2 else values[:, 1:]
+    x.setflags(write=False)
+    tracks = np.ascontiguousarray(tracks.T)
+    tracks.setflags(write=False)
+    return x, tracks
+
+
+def read_profile(path, max_spacing):
+    """A measured profile from the CSV file ``path`` (docs/MODEL.md section
+    2.2): x (m, increasing, spaced at most ``max_spacing`` m) and the
+    elevation of each wheel track, shape (2, n) (m; one column in the file
+    gives both tracks). Read once per (path, modification time, size).
+    Raises ParameterError naming the file and what is wrong with it."""
+    path = os.fspath(path)
+    if not path:
+        raise _file_error(path, "road = 2 (file) needs a file name")
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        raise _file_error(path, "no such file") from None
+    except OSError as exc:
+        raise _file_error(path, f"cannot be read ({exc.strerror or exc})") from None
+    return _read_profile(os.path.abspath(path), st.st_mtime_ns, st.st_size, float(max_spacing))
+
+
+class FileRoad(InterpolatedRoad):
+    """A measured profile (docs/MODEL.md section 2.2): the not-a-knot cubic
+    spline through the samples of each wheel track, evaluated as the cubic
+    Hermite interpolant of the samples and the spline's slopes there (which
+    is the spline itself), so elevation and slope are continuous (C2 and C1)
+    and the rate a tire sees has no jumps at the samples.
+
+    Parameters
+    ----------
+    x : array (n,)
+        Sample positions (m), increasing.
+    tracks : array (2, n)
+        Elevation (m, up positive) of track 1 (tires 1, 2) and 2 (tires 3, 4).
+    name : str
+        What the profile is called in errors (the file).
+    """
+
+    def __init__(self, x, tracks, name="the road profile"):
+        from scipy.interpolate import CubicSpline
+        self.x = np.asarray(x, dtype=float)
+        self._r = np.asarray(tracks, dtype=float)
+        self._slope = CubicSpline(self.x, self._r, axis=1)(self.x, 1)
+        self.start, self.stop = float(self.x[0]), float(self.x[-1])
+        self.name = name
+
+    @classmethod
+    def from_params(cls, params):
+        x, tracks = read_profile(params.road_file, params.road_file_max_spacing)
+        return cls(x, tracks, f"road_file {params.road_file!r}")
+
+    def _interpolate(self, x, tracks):
+        x = np.asarray(x, dtype=float)
+        # NaN fails both comparisons
+        if not (x.min() >= self.start and x.max() <= self.stop):
+            bad = np.flatnonzero(~((x >= self.start) & (x <= self.stop)))[0]
+            raise SimulationError(f"tire {bad + 1} at x = {x[bad]:.6g} m is off {self.name}, "
+                                  f"which covers x = {self.start:.6g} to {self.stop:.6g} m")
+        i = np.minimum(np.searchsorted(self.x, x, side="right") - 1, self.x.size - 2)
+        h = self.x[i + 1] - self.x[i]
+        return hermite((x - self.x[i]) / h, h, self._r[tracks, i], self._r[tracks, i + 1],
+                       self._slope[tracks, i], self._slope[tracks, i + 1])
+
 
 
 #: spacing of the table ``road_table`` writes (m)
 TABLE_STEP = 0.05
 
 
-def road_table(params, step=TABLE_STEP):
-    """The profile a run would use, along the plate: (x, r_track1, r_track2)
-    in m, x from 0 to L every ``step`` m; track 1 carries tires 1-2, track 2
-    tires 3-4."""
+def road_table(params, start=0.0, stop=None, step=TABLE_STEP):
+    """The profile a run would use: (x, r_track1, r_track2) in m, x from
+    ``start`` to ``stop`` (default: the plate, 0 to L) every ``step`` m,
+    within a measured profile's own extent; track 1 carries tires 1-2
+    (left), track 2 tires 3-4 (right)."""
     road = make_road(params)
-    x = np.arange(0.0, params.L + 0.5 * step, step)
+    stop = params.L if stop is None else stop
+    if isinstance(road, FileRoad):
+        start, stop = max(start, road.start), min(stop, road.stop)
+    x = start + step * np.arange(int(np.floor((stop - start) / step * (1 + 1e-12))) + 1)
     return x, road.track_elevation(x, 0), road.track_elevation(x, 1)
 
 
@@ -208,6 +373,8 @@ def make_road(params):
     """The road of a PavementParams (its ``road`` kind)."""
     if params.road == ISO8608:
         return IsoRoad.from_params(params)
+    if params.road == FILE:
+        return FileRoad.from_params(params)
     return RoadProfile.from_params(params)
 
 
@@ -216,7 +383,10 @@ MAX_HARMONICS = 100_000
 
 
 def check_road(params):
-    """Raise ParameterError for road settings that do not fit together."""
+    """Raise ParameterError for road settings that do not fit together, or
+    a profile file that cannot be used (read here, and kept)."""
+    if params.road == FILE:
+        read_profile(params.road_file, params.road_file_max_spacing)
     if params.road != ISO8608:
         return
     if not params.road_n_min < params.road_n_max:

@@ -116,17 +116,18 @@ def test_road_command_writes_the_profile_a_run_uses(tmp_path):
     import subprocess
     import sys
     from pathlib import Path
-    from master.results import read_csv
     vrcosim = str(Path(sys.executable).parent / "vrcosim")
     done = subprocess.run([vrcosim, "road", "--set", "road=1", "--set", "road_class=2",
                            "--set", "road_seed=4", "--out", "road.csv", "--plot", "road.png"],
                           cwd=tmp_path, capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
-    table = read_csv(tmp_path / "road.csv")
-    assert table.dtype.names == ("x", "r_track1", "r_track2")
-    assert table["x"][0] == 0.0 and table["x"][-1] == pytest.approx(PavementParams().L)
+    header = (tmp_path / "road.csv").read_text().splitlines()[0]
+    assert header == "x [m],left [m],right [m]"        # a road_file (road = 2) as it is
+    table = np.loadtxt(tmp_path / "road.csv", delimiter=",", skiprows=1)
+    # the default run's traverse (x = 158.5 to 323.3 m) lies on the plate
+    assert table[0, 0] == 0.0 and table[-1, 0] == pytest.approx(PavementParams().L)
     profile = IsoRoad(ISO_CLASS_GD0[2], 2.0, 0.01, 3.0, 4, 1200.0)
-    np.testing.assert_array_equal(table["r_track2"], profile.track_elevation(table["x"], 1))
+    np.testing.assert_array_equal(table[:, 2], profile.track_elevation(table[:, 0], 1))
     assert (tmp_path / "road.png").read_bytes().startswith(b"\x89PNG")
     bad = subprocess.run([vrcosim, "road", "--set", "road=1", "--set", "road_n_max=0.005",
                           "--out", "bad.csv"], cwd=tmp_path, capture_output=True, text=True)

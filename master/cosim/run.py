@@ -22,6 +22,7 @@ import numpy as np
 from vrcommon.errors import ParameterError, SimulationError
 from vehicle_fmu import Vehicle
 from pavement_fmu import Pavement, make_road
+from pavement_fmu.road import FILE
 from .. import interrupts
 from .algorithms import make_algorithm
 from ..config import step_count
@@ -44,6 +45,9 @@ def fmu_parameters(config):
     vehicle = dataclasses.asdict(config.vehicle)
     pavement = dataclasses.asdict(config.pavement)
     vehicle["step"] = pavement["step"] = config.simulation.dt
+    if config.pavement.road != FILE:
+        # the FMU's default (no file) and not used: exports stay as they were
+        del pavement["road_file"], pavement["road_file_max_spacing"]
     if config.simulation.preroll > 0:
         z, v = preroll_vehicle(Vehicle(config.vehicle), make_road(config.pavement),
                                config.simulation.preroll, config.simulation.dt)

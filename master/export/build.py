@@ -142,10 +142,11 @@ def _native_parts(loader_source_mtime_ns, executable):
         return environment_record(executable), loader.read_bytes()
 
 
-def _install_loader(fmu, name, loader, record):
+def _install_loader(fmu, name, loader, record, resources=()):
     """Rewrite the FMU archive ``fmu``: pythonfmu's linux64 binary moves to
     <name>.pythonfmu.so, the loader (the compiled library's bytes) takes its
-    place, the environment record and the query script go into resources."""
+    place, the environment record and the query script go into resources,
+    and so does each (file, name in resources) of ``resources``."""
     binary = f"binaries/linux64/{name}.so"
     rewritten = fmu.with_name(fmu.name + ".loader")
     with zipfile.ZipFile(fmu) as src, zipfile.ZipFile(rewritten, "w", zipfile.ZIP_DEFLATED) as dst:
@@ -161,11 +162,15 @@ def _install_loader(fmu, name, loader, record):
         dst.writestr(info, loader)
         dst.writestr(f"resources/{ENVIRONMENT_FILE}", record)
         dst.write(QUERY_SCRIPT, f"resources/{QUERY_SCRIPT.name}")
+        for path, inside in resources:
+            dst.write(path, f"resources/{inside}")
     rewritten.replace(fmu)
 
 
-def build_fmu(name, out_dir=DEFAULT_DIR):
+def build_fmu(name, out_dir=DEFAULT_DIR, resources=()):
     """Build one FMU (``name`` in FMUS) into out_dir; returns its path.
+    ``resources``: (file, name inside the FMU's resources folder) pairs it
+    carries besides its code.
 
     The archive is made in a private temporary file and renamed into place,
     so a reader never sees a half-written FMU."""
@@ -194,7 +199,7 @@ def build_fmu(name, out_dir=DEFAULT_DIR):
             # its own copy from its resources folder
             sys.path[:] = saved_path
             sys.modules.pop(script_file.stem, None)
-        _install_loader(built, name, loader, record)
+        _install_loader(built, name, loader, record, resources)
         problems = validate_fmu(str(built))
         if problems:
             raise VrcosimError(f"{dest} is not a valid FMU: " + "; ".join(problems))
@@ -215,9 +220,23 @@ def build_fmu(name, out_dir=DEFAULT_DIR):
     return dest
 
 
-def build_fmus(out_dir=DEFAULT_DIR):
-    """Build Vehicle.fmu and Pavement.fmu into out_dir; returns (vehicle, pavement)."""
-    return tuple(build_fmu(name, out_dir) for name in FMUS)
+def road_resources(pavement):
+    """What Pavement.fmu carries for PavementParams ``pavement``: its
+    measured profile (road = 2) as resources/roads/<file name>, where the
+    FMU finds a relative road_file (fmu_src/pavement_slave.py); else nothing."""
+    from pavement_fmu.road import FILE
+    if pavement is None or pavement.road != FILE:
+        return ()
+    path = Path(pavement.road_file)
+    return ((path, f"roads/{path.name}"),)
+
+
+def build_fmus(out_dir=DEFAULT_DIR, pavement=None):
+    """Build Vehicle.fmu and Pavement.fmu into out_dir; returns (vehicle,
+    pavement). ``pavement`` (PavementParams, optional): its road file goes
+    into Pavement.fmu's resources (:func:`road_resources`)."""
+    return tuple(build_fmu(name, out_dir, road_resources(pavement) if name == "Pavement"
+                           else ()) for name in FMUS)
 
 
 def _sources(name):
