@@ -213,6 +213,11 @@ def test_a_bad_profile_fails_pavement_fmu_with_fmi2error_and_the_message(instanc
     inst = _started(instance("pavement"), nan)
     assert inst.failing("exitInitializationMode") == FMI2_ERROR
     assert f"parameter road_file={nan!r}: line 3: z = nan is not finite" in inst.log_text()
+    for setting, said in [(dict(road_class=9), "parameter road_class=9 is out of range"),
+                          (dict(road_Gd0=-1.0), "parameter road_Gd0=-1.0 is out of range")]:
+        inst = instance("pavement").start(dict(SMALL, road=1, **setting), exit=False)
+        assert inst.failing("exitInitializationMode") == FMI2_ERROR
+        assert said in inst.log_text()
     # the FMU does not know the traverse: tires off the profile at the start
     # fail as tires off the plate do (fmi2Fatal, the message in the log)
     short = write(tmp_path / "short.csv", "x [m],z [m]\n0,0\n0.1,0\n")

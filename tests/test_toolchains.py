@@ -87,8 +87,11 @@ def test_ssp_archive_holds_both_fmus_the_connections_and_every_parameter(ssp, co
         md = read_model_description(str(path))
         params = {p.name: p for p in components[name].parameterBindings[0].parameterValues[0]
                   .parameters}
+        # a measured road's two parameters only with road = 2 (file); else
+        # the FMU's defaults stand (master.cosim.run.fmu_parameters)
+        unused = () if config.pavement.road == 2 else ("road_file", "road_file_max_spacing")
         expected = {v.name: v.type for v in md.modelVariables
-                    if v.causality in ("parameter", "input")}
+                    if v.causality in ("parameter", "input") and v.name not in unused}
         assert {n: p.type for n, p in params.items()} == expected
         assert set(values[name]) == set(expected)
         for pname, p in params.items():
@@ -248,7 +251,9 @@ def test_ecos_applies_the_parameter_set_to_both_components(ecos_run, ssp, fmus, 
     checked = 0
     for name, path in fmus.items():
         for v in read_model_description(str(path)).modelVariables:
-            if v.causality == "parameter":
+            # a measured road's parameters are bound only with road = 2 (file)
+            if v.causality == "parameter" and v.name not in ("road_file",
+                                                             "road_file_max_spacing"):
                 key = f"{name}.{v.name}"
                 assert np.isclose(columns[key][0], values[key], rtol=1e-15,
                                   atol=ECOS_CSV_ATOL), (key, columns[key][0], values[key])
