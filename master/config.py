@@ -8,10 +8,13 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from vrcommon.errors import ConfigError, ParameterError
 from vrcommon.params import build, field_specs, spec, validate
 from vehicle_fmu.params import VehicleParams
 from pavement_fmu.params import PavementParams
+from pavement_fmu.road import FILE, read_profile
 
 PAPER_CONFIG = Path(__file__).parent / "data" / "paper.toml"
 
@@ -25,6 +28,11 @@ class SimulationParams:
     preroll: float = spec(12.0, "s", "the vehicle first runs alone on the rigid rough road "
                           "for this long, ending where the coupled run starts (0: start at "
                           "rest in static equilibrium on the road)", low=0.0)
+
+    strain_line: bool = spec(True, "", "with strain_points = 0, place the line of strain output "
+                             "points for the fatigue damage on tire 1's wheel path, every "
+                             "0.1 m over the stretch that both axles cross whole between run_in "
+                             "and duration (master.config.with_strain_line)", kind=bool)
 
     def __post_init__(self):
         validate(self)
@@ -51,9 +59,60 @@ def step_count(duration, step, name="dt"):
     return int(count)
 
 
+#: the automatic line of strain points: its spacing (m) and how far (m) it
+#: stays from where the front tire is at run_in and the rear tire at the end
+#: (about seven characteristic lengths (D/K)^(1/4) of the paper's plate: at 2 m
+#: the static-load damage still fell over the line's last metre)
+STRAIN_LINE_SPACING = 0.1
+STRAIN_LINE_MARGIN = 3.5
+
+
+def with_strain_line(config):
+    """``config`` with the automatic line of strain output points
+    (``strain_line``, when ``strain`` is on and ``strain_points`` is 0): tire 1's track y0 - df,
+    from the front axle's position at run_in to the rear axle's at the end,
+    STRAIN_LINE_MARGIN inside both, every STRAIN_LINE_SPACING; unchanged
+    when that stretch is shorter than the spacing or off the plate."""
+    veh, pav, sim = config.vehicle, config.pavement, config.simulation
+    if pav.strain_points or not sim.strain_line or not pav.strain:
+        return config
+    start = veh.x0 + veh.l1 + veh.v * sim.run_in + STRAIN_LINE_MARGIN
+    end = veh.x0 - veh.l2 + veh.v * sim.duration - STRAIN_LINE_MARGIN
+    y = veh.y0 - veh.df
+    if end - start < STRAIN_LINE_SPACING or start < 0 or end > pav.L or not 0 <= y <= pav.B:
+        return config
+    count = int(np.floor((end - start) / STRAIN_LINE_SPACING + 1e-9)) + 1
+    return dataclasses.replace(config, pavement=dataclasses.replace(
+        pav, strain_points=count, strain_x0=start,
+        strain_x1=start + (count - 1) * STRAIN_LINE_SPACING, strain_y=y))
+
+
 SECTIONS = {"vehicle": VehicleParams, "pavement": PavementParams, "simulation": SimulationParams}
 #: parameter name -> section
 SECTION_OF = {name: section for section, cls in SECTIONS.items() for name in field_specs(cls)}
+
+
+def traverse(vehicle, simulation):
+    """(first, last) x (m) a tire reaches: from the rear tire at the start
+    of the pre-roll to the front tire at the end of the run,
+    x0 - l2 - v preroll to x0 + l1 + v duration."""
+    return (vehicle.x0 - vehicle.l2 - vehicle.v * simulation.preroll,
+            vehicle.x0 + vehicle.l1 + vehicle.v * simulation.duration)
+
+
+def check_traverse(config):
+    """Raise ParameterError when a measured profile (road = 2) does not
+    cover the vehicle's traverse (:func:`traverse`)."""
+    pavement = config.pavement
+    if pavement.road != FILE:
+        return
+    x, _ = read_profile(pavement.road_file, pavement.road_file_max_spacing)
+    first, last = traverse(config.vehicle, config.simulation)
+    if first < x[0] or last > x[-1]:
+        raise ParameterError(
+            f"parameter road_file={pavement.road_file!r}: the profile covers x = {x[0]:.6g} "
+            f"to {x[-1]:.6g} m, the run needs {first:.6g} to {last:.6g} m (x0 - l2 - v "
+            "preroll to x0 + l1 + v duration)")
 
 
 @dataclass(frozen=True)
@@ -61,6 +120,9 @@ class Config:
     vehicle: VehicleParams
     pavement: PavementParams
     simulation: SimulationParams
+
+    def __post_init__(self):
+        check_traverse(self)
 
     def flat(self):
         """{name: value} of every parameter."""
@@ -147,7 +209,22 @@ def load_config(path=None, overrides=None):
     """
     values = read_toml(PAPER_CONFIG)
     if path is not None:
-        values.update(read_toml(path))
+        values.update(_files_from(read_toml(path), Path(path).parent))
     if not isinstance(overrides, dict):
         overrides = parse_overrides(overrides)
-    return config_from_values(values, overrides)
+    return config_from_values(values, _files_from(overrides, Path.cwd()))
+
+
+#: parameters that name a file
+FILE_PARAMETERS = ("road_file",)
+
+
+def _files_from(values, folder):
+    """``values`` with each relative file name made absolute from ``folder``
+    (a TOML file's own folder, the working folder for --set), so that the
+    FMUs, started elsewhere, find the same file."""
+    out = dict(values)
+    for name in FILE_PARAMETERS:
+        if isinstance(out.get(name), str) and out[name] and not Path(out[name]).is_absolute():
+            out[name] = str((folder / out[name]).absolute())
+    return out
