@@ -578,7 +578,7 @@ def build_parser():
                                      "as an HTML and Markdown report")
     p.add_argument("--out", default="report", metavar="DIR", help="output directory (report)")
     p.add_argument("--quick", action="store_true",
-                   help="fewer points and fewer modes: minutes instead of about an hour")
+                   help="fewer points and fewer modes: about two minutes instead of about seven")
     _add_workers(p)
 
     for name, default_out, what in (

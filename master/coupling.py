@@ -89,21 +89,41 @@ TIRE_SOLVE_MAX_ITERATIONS = 20
 ROUND_OFF_FLOOR = 1e-9
 
 
+#: terms of the Neumann series for (I + G)^-1 r: with the loop gain |G| about
+#: 2e-3 at c = 2, five leave 3e-14 of the Newton step (a coarser tail only
+#: slows the iteration down)
+NEUMANN_TERMS = 5
+#: ... used up to this row-sum norm of G (beyond it a general solve)
+NEUMANN_MAX_GAIN = 0.1
+
+
+def _neumann_solve(gain, residual):
+    """(I + G)^-1 r by r - G r + G^2 r - ... (NEUMANN_TERMS terms): for the
+    small loop gain G (4 x 4) of the tires on the yielding surface, cheaper
+    than a general 4 x 4 inverse."""
+    term = residual
+    total = residual
+    for _ in range(NEUMANN_TERMS - 1):
+        term = -(gain @ term)
+        total = total + term
+    return total
+
+
 class YieldingTires:
     """Tire forces on the pavement (N) when the surface under the tires gives
     way to them (the static tail): F = vehicle force at the surface zc - R F.
 
     Newton on F - f(zc - R F) = 0 with its Jacobian I + diag(k) R, k the
     tires' tangent stiffness (eq. 1's derivative) at the first iterate, taken
-    once per call (the loop gain k R_ii is about 1e-3, so that Jacobian is
-    right to about 1e-3 times the relative change of k over the step). From
+    once per call and inverted by its Neumann series (the loop gain k R_ii is
+    about 1e-3, so that Jacobian is right to about 1e-3 times the relative
+    change of k over the step). From
     the last step's forces one Newton step reaches round-off: two
     evaluations of the tire law, and the second is the one the vehicle keeps.
     """
 
     def __init__(self, vehicle):
         self.vehicle = vehicle
-        self._eye = np.eye(len(vehicle.kt))
 
     def solve(self, zc, vzc, flexibility, guess=None, t=0.0):
         """(surface, dynamic): the surface zc - R F (m, up) under the forces F
@@ -116,7 +136,7 @@ class YieldingTires:
         vehicle = self.vehicle
         force = None if guess is None else np.asarray(guess, dtype=float)
         surface = zc
-        inverse = None
+        gain = None
         last = np.inf
         for _ in range(TIRE_SOLVE_MAX_ITERATIONS):
             if force is not None:
@@ -136,10 +156,13 @@ class YieldingTires:
             if size > 0.5 * last and size <= ROUND_OFF_FLOOR * scale:
                 return surface, dynamic
             last = size
-            if inverse is None:
-                stiffness = vehicle.tire_stiffness(surface)
-                inverse = np.linalg.inv(self._eye + stiffness[:, None] * flexibility)
-            force = force + inverse @ residual
+            if gain is None:
+                gain = vehicle.tire_stiffness(surface)[:, None] * flexibility
+                # the series needs |G| < 1 (its row-sum norm bounds it); a
+                # loop gain that large only comes with a run far off physics
+                series = np.abs(gain).sum(axis=1).max() < NEUMANN_MAX_GAIN
+            force = force + (_neumann_solve(gain, residual) if series else
+                             np.linalg.solve(np.eye(len(gain)) + gain, residual))
         # a Jacobian taken once is only wrong by the change of the tangent
         # stiffness over the iterations, of order one at compressions of tens
         # of metres: a run that has left physics

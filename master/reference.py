@@ -118,11 +118,17 @@ class ReferenceSolver:
 
     def record(self, recorder):
         z = self.vehicle.state.z
-        x, y, _ = self.vehicle.contact_positions(self.t)
-        strain = strain_microstrain(*self.pavement.tire_strain(x, y, self.force))
+        if self.pavement.strain is None:
+            strain = NO_STRAIN                  # not computed: 0 (Pavement.tire_strain)
+        else:
+            x, y, _ = self.vehicle.contact_positions(self.t)
+            strain = strain_microstrain(*self.pavement.tire_strain(x, y, self.force))
         recorder.append_row([self.t, *z, self.vehicle.body_acceleration(), *self.force,
                              *self.w, *self.zc, *strain])
 
+
+#: the strain columns of a run without ``strain``
+NO_STRAIN = (0.0,) * 12
 
 
 def run_reference(config, recorder=None, sink=None, progress=None, profile=False):
