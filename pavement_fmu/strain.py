@@ -38,7 +38,7 @@ import numpy as np
 
 from .model import _mode_sines
 from .patch import patch_factors
-from .tail import TRACK_DIGITS, _next_power_of_two
+from .tail import _next_power_of_two, round_track
 
 #: the strain tail's double series runs to wavenumbers STRAIN_REACH k in both
 #: directions, k = (K/D)^(1/4); measured in docs/MODEL.md section 11.3 (the
@@ -106,8 +106,8 @@ class StrainTail:
     def ensure(self, tracks, eta):
         """Build the tables for output tracks ``tracks`` (m) and tire tracks
         ``eta`` (m) unless they are those of the last build (to the micrometre)."""
-        tracks = np.round(np.asarray(tracks, dtype=float), TRACK_DIGITS)
-        eta = np.round(np.asarray(eta, dtype=float), TRACK_DIGITS)
+        tracks = round_track(tracks, self.B)
+        eta = round_track(eta, self.B)
         key = tracks.tobytes() + eta.tobytes()
         if key != self._key:
             self.tables = self._build(tracks, eta)

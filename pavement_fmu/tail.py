@@ -70,6 +70,16 @@ TRACK_DIGITS = 6
 SPEED_DIGITS = 6
 
 
+def round_track(y, width):
+    """Tracks y (m) to TRACK_DIGITS, rounded as distances from the plate's
+    centre line y = width / 2 (m): two tracks mirrored about it stay mirrored
+    (rounding y itself moved them by up to half a micrometre in opposite
+    senses, and the tail then rolled a symmetric vehicle by 1e-9 of its
+    pitch; tests/test_robustness.py)."""
+    half = 0.5 * width
+    return np.round(np.asarray(y, dtype=float) - half, TRACK_DIGITS) + half
+
+
 def _next_power_of_two(n):
     return 1 << int(np.ceil(np.log2(max(n, 2))))
 
@@ -127,6 +137,9 @@ class StaticTail:
         self.track = np.zeros(4)
         self.speed = np.zeros(4)
         self._step = None                   # (dt, decay, held, ramp) of the last step
+        #: the compiled twin of _lookup's interpolation (pavement_fmu.kernels.
+        #: table_lookup), set with the fused kernel; None: numpy
+        self.lookup_kernel = None
         self.start(np.zeros(4), self.track)
 
     # -- the kernel ---------------------------------------------------------------
@@ -187,7 +200,7 @@ class StaticTail:
         self._raw_track = raw
         # to the micrometre: a master's extrapolation of a constant track
         # (Lagrange weights that sum to 1 up to round-off) must not rebuild
-        y = np.round(y, TRACK_DIGITS)
+        y = round_track(y, self.B)
         key = y.tobytes()
         if key != self._track_key:
             self._build(y)
@@ -195,6 +208,11 @@ class StaticTail:
 
     def _lookup(self, row, d):
         """T at offsets d (m) in the rows starting at flat offsets ``row``."""
+        if self.lookup_kernel is not None:
+            out = np.empty(np.shape(d))
+            self.lookup_kernel(self._flat, row, np.asarray(d, float), 2.0 * self.L,
+                               1.0 / self.spacing, out)
+            return out
         u = np.abs(np.asarray(d, float)) % (2.0 * self.L)
         u = np.minimum(u, 2.0 * self.L - u) * (1.0 / self.spacing)
         i = u.astype(np.intp)
@@ -249,9 +267,8 @@ class StaticTail:
                     nu[k, i], weight[k, i] = lam, 0.0
         return nu, weight
 
-    @staticmethod
-    def _memory_key(y, vx):
-        return (np.round(y, TRACK_DIGITS).tobytes()
+    def _memory_key(self, y, vx):
+        return (round_track(y, self.B).tobytes()
                 + np.round(np.abs(vx), SPEED_DIGITS).tobytes())
 
     def _memory_coefficients(self):
