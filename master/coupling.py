@@ -119,7 +119,9 @@ class YieldingTires:
     about 1e-3, so that Jacobian is right to about 1e-3 times the relative
     change of k over the step). From
     the last step's forces one Newton step reaches round-off: two
-    evaluations of the tire law, and the second is the one the vehicle keeps.
+    evaluations of the tire law; the second confirms the first step, and
+    the last step found is applied to the surface and, linearised, to that
+    evaluation, which the vehicle keeps.
     """
 
     def __init__(self, vehicle):
@@ -147,22 +149,29 @@ class YieldingTires:
                 force = new
                 continue
             residual = new - force
-            # start_forces_converged, inline: this runs twice a step
-            size, scale = np.abs(residual).max(), np.abs(new).max()
-            if size <= INIT_RTOL * scale + INIT_ATOL_N:
-                return surface, dynamic
-            # at forces far above the tires' (a run on its way to diverging)
-            # round-off sets a floor above that tolerance: stop at it
-            if size > 0.5 * last and size <= ROUND_OFF_FLOOR * scale:
-                return surface, dynamic
-            last = size
             if gain is None:
-                gain = vehicle.tire_stiffness(surface)[:, None] * flexibility
+                stiffness = vehicle.tire_stiffness(surface)
+                gain = stiffness[:, None] * flexibility
                 # the series needs |G| < 1 (its row-sum norm bounds it); a
                 # loop gain that large only comes with a run far off physics
                 series = np.abs(gain).sum(axis=1).max() < NEUMANN_MAX_GAIN
-            force = force + (_neumann_solve(gain, residual) if series else
-                             np.linalg.solve(np.eye(len(gain)) + gain, residual))
+            step = (_neumann_solve(gain, residual) if series else
+                    np.linalg.solve(np.eye(len(gain)) + gain, residual))
+            # start_forces_converged, inline: this runs twice a step
+            size, scale = np.abs(residual).max(), np.abs(new).max()
+            # at forces far above the tires' (a run on its way to diverging)
+            # round-off sets a floor above that tolerance: stop at it
+            if size <= INIT_RTOL * scale + INIT_ATOL_N or \
+                    (size > 0.5 * last and size <= ROUND_OFF_FLOOR * scale):
+                # the last Newton step, taken on the surface and on the tire
+                # law linearised there: what it leaves is beta1 kt (R step)^2,
+                # far below round-off, so the pair is the fixed point to
+                # round-off rather than to the tolerance (which would break a
+                # symmetric vehicle's symmetry by the tolerance)
+                shift = flexibility @ step
+                return surface - shift, dynamic - stiffness * shift
+            force = force + step
+            last = size
         # a Jacobian taken once is only wrong by the change of the tangent
         # stiffness over the iterations, of order one at compressions of tens
         # of metres: a run that has left physics

@@ -67,6 +67,7 @@ over a fingerprint of the law functions' code: editing a law recompiles.
 """
 import hashlib
 import logging
+import math
 import multiprocessing
 
 import numpy as np
@@ -268,6 +269,49 @@ if numba is not None:
                     tv += T[b, 4 + k, n]
                 out[s] += tu * syc[s, n]
                 out[4 + s] += tv * syc[s, n]
+
+
+if numba is not None:
+    @numba.njit(cache=True)
+    def block_sines(theta, multiples, block, out):
+        """out[p, k - 1] = sin(k theta_p), k = 1..out.shape[1], by the angle
+        addition of pavement_fmu.model._mode_sines operation for operation
+        (sin(i B t) cos(j t) + cos(i B t) sin(j t), the angles theta_p
+        times ``multiples``: j = 0..B-1, then i B): bit-identical to its
+        numpy form (tests/test_kernels.py)."""
+        count = out.shape[1]
+        blocks = multiples.size - block
+        sj = np.empty(block)
+        cj = np.empty(block)
+        for p in range(theta.size):
+            t = theta[p]
+            for j in range(block):
+                angle = t * multiples[j]
+                sj[j] = math.sin(angle)
+                cj[j] = math.cos(angle)
+            for i in range(blocks):
+                angle = t * multiples[block + i]
+                si = math.sin(angle)
+                ci = math.cos(angle)
+                for j in range(block):
+                    k = i * block + j
+                    if 1 <= k <= count:
+                        out[p, k - 1] = si * cj[j] + ci * sj[j]
+
+
+    @numba.njit(cache=True)
+    def table_lookup(flat, row, d, period, inverse_spacing, out):
+        """out = T at offsets d (m), linear between the grid points, in the
+        rows of the flat tables starting at ``row`` (same shape as d): the
+        operations of pavement_fmu.tail.StaticTail._lookup, bit-identical
+        (tests/test_kernels.py)."""
+        for k in range(d.size):
+            u = abs(d.flat[k]) % period
+            u = min(u, period - u) * inverse_spacing
+            i = int(u)
+            at = row.flat[k] + i
+            low = flat[at]
+            out.flat[k] = low + (u - i) * (flat[at + 1] - low)
 
 
 def _build_pass(fingerprint, parallel, exponential, what):

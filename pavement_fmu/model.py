@@ -52,13 +52,15 @@ from .tail import StaticTail
 _SINE_MULTIPLES = {}
 
 
-def _mode_sines(positions, base, count, block=64):
+def _mode_sines(positions, base, count, block=64, kernel=None):
     """sin(k base p) for k = 1..count at each position p: shape (len(p), count).
 
     Positions that coincide (tires side by side share x) are evaluated once,
     and long series by angle addition in blocks, sin((i B + j) t) =
     sin(i B t) cos(j t) + cos(i B t) sin(j t): 2 (B + count/B) sines and
-    cosines per position instead of count, to a few ulp.
+    cosines per position instead of count, to a few ulp. ``kernel``: the
+    compiled twin of the block sum (pavement_fmu.kernels.block_sines, the
+    same operations: tested bit-identical), else numpy.
     """
     unique, index = [], []
     for value in np.asarray(positions, dtype=float).tolist():
@@ -73,6 +75,10 @@ def _mode_sines(positions, base, count, block=64):
         # j = 0..B-1, then i B for i = 0..count/B: one sine and one cosine call
         multiples = np.concatenate([np.arange(block), np.arange((count + block) // block) * block])
         _SINE_MULTIPLES[(count, block)] = multiples = multiples.astype(float)
+    if kernel is not None:
+        out = np.empty((len(unique), count))
+        kernel(theta[:, 0], multiples, block, out)
+        return out[index]
     angles = theta * multiples
     sines, cosines = np.sin(angles), np.cos(angles)
     sj, si = sines[:, :block], sines[:, block:]
@@ -159,12 +165,17 @@ class Pavement:
         if p.strain:
             from .strain import StrainGauge
             self.strain = StrainGauge(self)
-        #: the fused kernel (pavement_fmu.kernels.FusedModes) or None: the numpy path
+        #: the fused kernel (pavement_fmu.kernels.FusedModes) or None: the numpy
+        #: path; with it the sines at the tires are compiled too
         self.fast = None
+        self._sine_kernel = None
         if p.fast_kernel:
             from . import kernels
             if kernels.available():
                 self.fast = kernels.FusedModes(self)
+                self._sine_kernel = kernels.block_sines
+                if self.tail is not None:
+                    self.tail.lookup_kernel = kernels.table_lookup
             else:
                 kernels.warn_unavailable()
         #: what steps the modes and keeps their state (a ModeStepper): the fused
@@ -243,7 +254,7 @@ class Pavement:
             raise SimulationError(f"tire {i + 1} at (x, y) = ({x[i]:.6g}, {y[i]:.6g}) m is off "
                                   f"the plate [0, {p.L:g}] x [0, {p.B:g}] m")
         if cx != kx:
-            sx = rx = _mode_sines(x, np.pi / p.L, p.NM)
+            sx = rx = _mode_sines(x, np.pi / p.L, p.NM, kernel=self._sine_kernel)
             if self.patch_factors is not None:
                 sx = rx * self.patch_factors[0]
         if cy != ky:

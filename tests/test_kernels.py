@@ -137,6 +137,43 @@ def test_state_round_trip_through_the_fused_kernel_is_bit_identical(integrator):
 
 
 @needs_numba
+def test_compiled_sines_are_bit_identical_to_numpy():
+    """kernels.block_sines is pavement_fmu.model._mode_sines' angle addition
+    operation for operation (no contraction into fused multiply-adds, the
+    same libm sine and cosine): equal bit for bit at random positions, the
+    baseline's NM and c = 5's, coincident positions included."""
+    from pavement_fmu.model import _mode_sines
+    rng = np.random.default_rng(7)
+    for _ in range(200):
+        x = rng.uniform(0.0, 600.0, 4)
+        x[2] = x[0]
+        for count in (729, 1823, 300):
+            np.testing.assert_array_equal(
+                _mode_sines(x, np.pi / 600.0, count, kernel=kernels.block_sines),
+                _mode_sines(x, np.pi / 600.0, count))
+
+
+@needs_numba
+def test_compiled_tail_lookup_is_bit_identical_to_numpy():
+    """kernels.table_lookup is StaticTail._lookup's interpolation operation for
+    operation: equal bit for bit at random offsets, sums and differences of
+    positions (the image and the direct terms), on the baseline's tables."""
+    pav = Pavement(PavementParams())
+    tail = pav.tail
+    assert tail.lookup_kernel is kernels.table_lookup
+    tail._ensure(np.array([10.1, 10.2, 13.9, 13.8]))
+    rng = np.random.default_rng(11)
+    for _ in range(200):
+        x = rng.uniform(0.0, 600.0, 4)
+        for d in (x[:, None] + x[None, :], x[:, None] - x[None, :]):
+            compiled = tail._lookup(tail._row, d)
+            tail.lookup_kernel = None
+            plain = tail._lookup(tail._row, d)
+            tail.lookup_kernel = kernels.table_lookup
+            np.testing.assert_array_equal(compiled, plain)
+
+
+@needs_numba
 def test_fused_kernel_state_mid_step_and_accept_without_predict():
     fast = Pavement(PavementParams(NM=30, NN=5))
     plain = Pavement(PavementParams(NM=30, NN=5, fast_kernel=False))

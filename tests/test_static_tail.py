@@ -206,5 +206,24 @@ def test_yielding_tires_reach_the_fixed_point_in_two_tire_law_evaluations():
         assert len(calls) == 2
         force = np.linalg.solve(R, zc - surface)          # the forces the surface yielded to
         again = law(surface, vzc)
-        np.testing.assert_array_equal(again, dynamic)
+        # the last Newton step is applied to the law linearised: the rest,
+        # beta1 kt (R step)^2, is below round-off
+        np.testing.assert_allclose(again, dynamic, rtol=0, atol=1e-12 * np.abs(again).max())
         assert np.abs(again - force).max() <= INIT_RTOL * np.abs(again).max() + INIT_ATOL_N
+
+
+def test_tracks_mirrored_about_the_centre_line_keep_a_mirrored_tail():
+    """Found by the symmetric-vehicle property test (tests/test_robustness.py):
+    the tail's tracks were rounded to the micrometre as y, which moves two
+    tracks mirrored about y = B/2 by up to half a micrometre in opposite
+    senses (here 7.16015625 m -> 7.160156 m, 9.58203125 m -> 9.582031 m), so
+    R lost the mirror symmetry at 7e-10 and the vehicle rolled at 1e-9 of its
+    pitch. Rounded as distances from the centre line, mirrored tires see the
+    same flexibility to round-off."""
+    B, d = 16.7421875, 1.2109375
+    pav = _pavement(NM=8, NN=4, B=B)
+    x = np.array([283.29, 278.52, 283.29, 278.52])
+    y = np.array([B / 2 - d, B / 2 - 2.0, B / 2 + d, B / 2 + 2.0])
+    R = pav.tail.flexibility(x, y)
+    np.testing.assert_allclose(np.diag(R)[[2, 3]], np.diag(R)[[0, 1]], rtol=1e-13)
+    np.testing.assert_allclose(R[2, 3], R[0, 1], rtol=1e-13)
