@@ -1,5 +1,6 @@
 """What the vehicle and the pavement exchange, and how a coupled start is
 made consistent. Shared by the reference solver and the co-simulation."""
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -89,21 +90,30 @@ TIRE_SOLVE_MAX_ITERATIONS = 20
 ROUND_OFF_FLOOR = 1e-9
 
 
-#: terms of the Neumann series for (I + G)^-1 r: with the loop gain |G| about
-#: 2e-3 at c = 2, five leave 3e-14 of the Newton step (a coarser tail only
-#: slows the iteration down)
-NEUMANN_TERMS = 5
-#: ... used up to this row-sum norm of G (beyond it a general solve)
+#: the Neumann series for (I + G)^-1 r is used up to this row-sum norm of G
+#: (beyond it a general solve) ...
 NEUMANN_MAX_GAIN = 0.1
+#: ... and summed until its remainder is below this share of the tolerance
+NEUMANN_TARGET = 1e-3
 
 
-def _neumann_solve(gain, residual):
-    """(I + G)^-1 r by r - G r + G^2 r - ... (NEUMANN_TERMS terms): for the
-    small loop gain G (4 x 4) of the tires on the yielding surface, cheaper
-    than a general 4 x 4 inverse."""
+def _neumann_terms(norm, size, target):
+    """Terms of the series for a remainder at most ``target``: it is bounded
+    by norm^k size / (1 - norm) after k terms (norm the row-sum norm of G
+    below 1, size that of r). With the loop gain 2e-3 at c = 2: five terms
+    for the first Newton step (17 N), one for the last (1e-10 N)."""
+    if size <= target or norm <= 0.0:
+        return 1
+    return max(1, math.ceil(math.log(target * (1.0 - norm) / size) / math.log(norm)))
+
+
+def _neumann_solve(gain, residual, terms):
+    """(I + G)^-1 r by r - G r + G^2 r - ... (``terms`` terms): for the small
+    loop gain G (4 x 4) of the tires on the yielding surface, cheaper than a
+    general 4 x 4 solve."""
     term = residual
     total = residual
-    for _ in range(NEUMANN_TERMS - 1):
+    for _ in range(terms - 1):
         term = -(gain @ term)
         total = total + term
     return total
@@ -149,25 +159,33 @@ class YieldingTires:
                 force = new
                 continue
             residual = new - force
+            # start_forces_converged, inline (this runs twice a step; on plain
+            # floats, cheaper than numpy for four values; NaN fails the tests)
+            forces = new.tolist()
+            if not math.isfinite(sum(forces)):
+                raise SimulationError(f"diverged at t = {t:.6g} s: tire forces {forces} N on "
+                                      f"the yielding surface", t)
+            size = max(abs(v) for v in residual.tolist())
+            scale = max(abs(v) for v in forces)
+            tolerance = INIT_RTOL * scale + INIT_ATOL_N
             if gain is None:
                 stiffness = vehicle.tire_stiffness(surface)
                 gain = stiffness[:, None] * flexibility
                 # the series needs |G| < 1 (its row-sum norm bounds it); a
                 # loop gain that large only comes with a run far off physics
-                series = np.abs(gain).sum(axis=1).max() < NEUMANN_MAX_GAIN
-            step = (_neumann_solve(gain, residual) if series else
-                    np.linalg.solve(np.eye(len(gain)) + gain, residual))
-            # start_forces_converged, inline: this runs twice a step
-            size, scale = np.abs(residual).max(), np.abs(new).max()
+                norm = float(np.abs(gain).sum(axis=1).max())
+            if norm < NEUMANN_MAX_GAIN:
+                step = _neumann_solve(gain, residual,
+                                      _neumann_terms(norm, size, NEUMANN_TARGET * tolerance))
+            else:
+                step = np.linalg.solve(np.eye(len(gain)) + gain, residual)
             # at forces far above the tires' (a run on its way to diverging)
             # round-off sets a floor above that tolerance: stop at it
-            if size <= INIT_RTOL * scale + INIT_ATOL_N or \
-                    (size > 0.5 * last and size <= ROUND_OFF_FLOOR * scale):
+            if size <= tolerance or (size > 0.5 * last and size <= ROUND_OFF_FLOOR * scale):
                 # the last Newton step, taken on the surface and on the tire
                 # law linearised there: what it leaves is beta1 kt (R step)^2,
                 # far below round-off, so the pair is the fixed point to
-                # round-off rather than to the tolerance (which would break a
-                # symmetric vehicle's symmetry by the tolerance)
+                # round-off rather than to the tolerance
                 shift = flexibility @ step
                 return surface - shift, dynamic - stiffness * shift
             force = force + step

@@ -227,3 +227,22 @@ def test_tracks_mirrored_about_the_centre_line_keep_a_mirrored_tail():
     R = pav.tail.flexibility(x, y)
     np.testing.assert_allclose(np.diag(R)[[2, 3]], np.diag(R)[[0, 1]], rtol=1e-13)
     np.testing.assert_allclose(R[2, 3], R[0, 1], rtol=1e-13)
+
+
+def test_neumann_series_meets_its_remainder_bound():
+    """master.coupling's (I + G)^-1 r by the series, with the terms chosen for
+    a remainder below the target: against a direct solve (an independent
+    method), for loop gains from the baseline's 2e-3 to the series' limit."""
+    from master.coupling import NEUMANN_MAX_GAIN, _neumann_solve, _neumann_terms
+    rng = np.random.default_rng(5)
+    for norm in (2e-3, 1.3e-2, 0.99 * NEUMANN_MAX_GAIN):
+        G = rng.uniform(-1.0, 1.0, (4, 4))
+        G *= norm / np.abs(G).sum(axis=1).max()
+        for size, target in ((17.0, 1e-12), (1e-10, 1e-12), (1e-13, 1e-12)):
+            r = rng.uniform(-1.0, 1.0, 4)
+            r *= size / np.abs(r).max()
+            terms = _neumann_terms(norm, size, target)
+            exact = np.linalg.solve(np.eye(4) + G, r)
+            assert np.abs(_neumann_solve(G, r, terms) - exact).max() <= target + 1e-15 * size
+            if terms > 1:        # one term fewer would not do in the bound
+                assert norm ** (terms - 1) * size / (1 - norm) > target
