@@ -303,7 +303,7 @@ if numba is not None:
     def table_lookup(flat, row, d, period, inverse_spacing, out):
         """out = T at offsets d (m), linear between the grid points, in the
         rows of the flat tables starting at ``row`` (same shape as d): the
-        operations of pavement_fmu.tail.StaticTail._lookup, bit-identical
+        operations of pavement_fmu.tail.interpolate_table, bit-identical
         (tests/test_kernels.py)."""
         for k in range(d.size):
             u = abs(d.flat[k]) % period

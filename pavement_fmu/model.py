@@ -176,6 +176,8 @@ class Pavement:
                 self._sine_kernel = kernels.block_sines
                 if self.tail is not None:
                     self.tail.lookup_kernel = kernels.table_lookup
+                if self.strain is not None and self.strain.tail is not None:
+                    self.strain.tail.lookup_kernel = kernels.table_lookup
             else:
                 kernels.warn_unavailable()
         #: what steps the modes and keeps their state (a ModeStepper): the fused

@@ -38,7 +38,7 @@ import numpy as np
 
 from .model import _mode_sines
 from .patch import patch_factors
-from .tail import _next_power_of_two, round_track
+from .tail import _next_power_of_two, interpolate_table, round_track
 
 #: the strain tail's double series runs to wavenumbers STRAIN_REACH k in both
 #: directions, k = (K/D)^(1/4); measured in docs/MODEL.md section 11.3 (the
@@ -69,6 +69,9 @@ class StrainTail:
         self.size = _next_power_of_two(2 * self.count_x + 2)
         self.spacing = 2.0 * p.L / self.size
         self.patch_a, self.patch_b = pavement.patch_size
+        #: the compiled interpolation (pavement_fmu.kernels.table_lookup) when
+        #: the pavement runs the fused kernel, else None: numpy
+        self.lookup_kernel = None
         self._key = None
 
     def _build(self, tracks, eta):
@@ -128,12 +131,9 @@ class StrainTail:
                + np.arange(2)[None, None, :]) * width                # (P, 4, 2)
         total = 0.0
         for sign, d in ((1.0, x[:, None] - xi[None, :]), (-1.0, x[:, None] + xi[None, :])):
-            u = np.abs(d) % (2.0 * self.L)
-            u = np.minimum(u, 2.0 * self.L - u) * (1.0 / self.spacing)
-            i = u.astype(np.intp)
-            at = row + i[:, :, None]
-            low = flat[at]
-            total = total + sign * (low + (u - i)[:, :, None] * (flat[at + 1] - low))
+            d = np.broadcast_to(d[:, :, None], row.shape)
+            total = total + sign * interpolate_table(flat, row, d, 2.0 * self.L, self.spacing,
+                                                     self.lookup_kernel)
         return np.einsum("pjc,j->cp", total, np.asarray(force, dtype=float))
 
 

@@ -80,6 +80,28 @@ def round_track(y, width):
     return np.round(np.asarray(y, dtype=float) - half, TRACK_DIGITS) + half
 
 
+def interpolate_table(flat, row, d, period, spacing, kernel=None):
+    """T(d), linear between the grid points, for tables T even about 0 and
+    periodic with ``period`` (m), tabulated every ``spacing`` (m) over half a
+    period in rows of ``flat`` starting at the flat offsets ``row`` (same
+    shape as d): the deflection tail's and the strain tail's lookups.
+    ``kernel``: the compiled twin (pavement_fmu.kernels.table_lookup, the
+    same operations: tested bit-identical), else numpy."""
+    d = np.asarray(d, float)
+    inverse_spacing = 1.0 / spacing
+    if kernel is not None:
+        out = np.empty(d.shape)
+        kernel(flat, np.ascontiguousarray(row), np.ascontiguousarray(d), period,
+               inverse_spacing, out)
+        return out
+    u = np.abs(d) % period
+    u = np.minimum(u, period - u) * inverse_spacing
+    i = u.astype(np.intp)
+    at = row + i
+    low = flat[at]
+    return low + (u - i) * (flat[at + 1] - low)
+
+
 def _next_power_of_two(n):
     return 1 << int(np.ceil(np.log2(max(n, 2))))
 
@@ -137,7 +159,7 @@ class StaticTail:
         self.track = np.zeros(4)
         self.speed = np.zeros(4)
         self._step = None                   # (dt, decay, held, ramp) of the last step
-        #: the compiled twin of _lookup's interpolation (pavement_fmu.kernels.
+        #: the compiled twin of interpolate_table (pavement_fmu.kernels.
         #: table_lookup), set with the fused kernel; None: numpy
         self.lookup_kernel = None
         self.start(np.zeros(4), self.track)
@@ -208,17 +230,8 @@ class StaticTail:
 
     def _lookup(self, row, d):
         """T at offsets d (m) in the rows starting at flat offsets ``row``."""
-        if self.lookup_kernel is not None:
-            out = np.empty(np.shape(d))
-            self.lookup_kernel(self._flat, row, np.asarray(d, float), 2.0 * self.L,
-                               1.0 / self.spacing, out)
-            return out
-        u = np.abs(np.asarray(d, float)) % (2.0 * self.L)
-        u = np.minimum(u, 2.0 * self.L - u) * (1.0 / self.spacing)
-        i = u.astype(np.intp)
-        at = row + i
-        low = self._flat[at]
-        return low + (u - i) * (self._flat[at + 1] - low)
+        return interpolate_table(self._flat, row, d, 2.0 * self.L, self.spacing,
+                                 self.lookup_kernel)
 
     def flexibility(self, x, y):
         """R (m/N), shape (4, 4): the tail's deflection at tire i under a unit
