@@ -26,15 +26,12 @@ one; an absolute path is used as it is.
 """
 import os
 
-import numpy as np
-
 from vrcommon.integrators import check_stable_step
 from pavement_fmu import Pavement as PavementModel, PavementParams
 # pythonfmu's loader finds the slave class by matching "class X(Fmi2Slave):"
 # in this file, so the shared base goes by that name here
 from fmu_src.common import TIME_SLACK, ModelSlave as Fmi2Slave, Signal, tire_names
 from pavement_fmu.fatigue import damage_along_line
-from pavement_fmu.strain import strain_microstrain
 
 #: contact points of the default vehicle at t = 0 (x0 = 280 m + (l1, -l2), y0 =
 #: 12 m + (-df, -dr, df, dr)), so the FMU runs alone on the default plate
@@ -142,9 +139,7 @@ class Pavement(Fmi2Slave):
 
     def publish(self, t, contact):
         force, x, y, _ = self._last_inputs
-        # 0 without ``strain``, as the model's
-        strain = (strain_microstrain(*self.model.tire_strain(x, y, force))
-                  if self.model.strain is not None else np.zeros(12))
+        strain = self.model.strain_outputs(x, y, force)
         self.write_outputs(*contact, strain, self._fatigue(t))    # zc, vzc, w, eps..., damage
 
     def _fatigue(self, t):

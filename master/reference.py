@@ -20,8 +20,7 @@ from . import interrupts
 from .config import step_count, with_strain_line
 from .coupling import YieldingTires, consistent_start
 from pavement_fmu.fatigue import damage_along_line
-from .results import (Recorder, fatigue_summary, recorded_run, run_summary,
-                      strain_microstrain)
+from .results import Recorder, fatigue_summary, recorded_run, run_summary
 
 
 def preroll_vehicle(vehicle, road, duration, dt):
@@ -78,6 +77,7 @@ class ReferenceSolver:
         of motion."""
         veh, pav = self.vehicle, self.pavement
         x, y, vx = veh.contact_positions(0.0)
+        self._positions = (x, y)
         z = v = None
         if self.config.simulation.preroll > 0:
             z, v = preroll_vehicle(veh, pav.road, self.config.simulation.preroll, self.dt)
@@ -104,6 +104,7 @@ class ReferenceSolver:
         veh.predict(dt)
         self.n += 1
         x, y, vx = veh.contact_positions(self.t)
+        self._positions = (x, y)
         self.zc, vzc, self.w = pav.contact(x, y, vx)
         flexibility = pav.contact_flexibility(x, y)
         dynamic = None
@@ -118,17 +119,10 @@ class ReferenceSolver:
 
     def record(self, recorder):
         z = self.vehicle.state.z
-        if self.pavement.strain is None:
-            strain = NO_STRAIN                  # not computed: 0 (Pavement.tire_strain)
-        else:
-            x, y, _ = self.vehicle.contact_positions(self.t)
-            strain = strain_microstrain(*self.pavement.tire_strain(x, y, self.force))
+        x, y = self._positions
+        strain = self.pavement.strain_outputs(x, y, self.force)
         recorder.append_row([self.t, *z, self.vehicle.body_acceleration(), *self.force,
                              *self.w, *self.zc, *strain])
-
-
-#: the strain columns of a run without ``strain``
-NO_STRAIN = (0.0,) * 12
 
 
 def run_reference(config, recorder=None, sink=None, progress=None, profile=False):

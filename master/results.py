@@ -11,7 +11,6 @@ from pathlib import Path
 import numpy as np
 
 from vrcommon.errors import ConfigError, SimulationError
-from pavement_fmu.strain import strain_microstrain  # noqa: F401 (the columns' values)
 from . import interrupts
 
 TIRES = range(1, 5)

@@ -92,6 +92,11 @@ def _odd_sine_cube_integral(k, length):
     return np.where(k % 2 == 1, 4.0 * length / (3.0 * np.pi * k), 0.0)
 
 
+#: the strain outputs of a pavement without ``strain`` (Pavement.strain_outputs)
+NO_STRAIN_OUTPUTS = np.zeros(12)
+NO_STRAIN_OUTPUTS.flags.writeable = False
+
+
 class Pavement:
     """Modal plate model and its state (Zhai for U, RK4 for X1, X2; or the
     exponential integrator), stepped by a :class:`ModeStepper`.
@@ -315,6 +320,16 @@ class Pavement:
         if self.strain is None:
             return np.zeros(4), np.zeros(4)
         return self.strain.at_tires(self._modes.displacement(), x, y, force)
+
+    def strain_outputs(self, x, y, force):
+        """epsx1..4, epsy1..4, eps1..4 (microstrain; eps the larger of the two),
+        shape (12,): :meth:`tire_strain` in the order of the result columns
+        and Pavement.fmu's outputs; 0 without ``strain`` (not computed, and
+        not paid for)."""
+        if self.strain is None:
+            return NO_STRAIN_OUTPUTS
+        from .strain import strain_microstrain
+        return strain_microstrain(*self.tire_strain(x, y, force))
 
     def strain_history(self):
         """The strains (m/m) at the line of output points, one sample at the

@@ -64,7 +64,7 @@ SHARE_TERMS = 200_000
 #: the tables are built for the tracks rounded to this many decimals of a metre
 #: (a micrometre), the memory for the speeds to this many of a m/s: a track or
 #: a speed that a master extrapolates keeps its tables and fit, and a real
-#: change (a lane change, braking) rebuilds them (0.65 s for the tables on
+#: change (a lane change, braking) rebuilds them (0.14 s for the tables on
 #: the paper's plate, a few ms for the fit)
 TRACK_DIGITS = 6
 SPEED_DIGITS = 6
