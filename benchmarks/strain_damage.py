@@ -13,10 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
-from master.config import PAPER_CONFIG, load_config, read_toml, with_strain_line
-from master.reference import ReferenceSolver, run_reference
+from master.config import load_config, read_toml
+from master.reference import run_reference
 from pavement_fmu import Pavement, PavementParams
-from pavement_fmu.fatigue import damage_along_line
 
 PATCHES = Path(__file__).parents[1] / "master" / "data" / "truck_patches.toml"
 
@@ -24,23 +23,9 @@ PATCHES = Path(__file__).parents[1] / "master" / "data" / "truck_patches.toml"
 def run(overrides, patch):
     values = dict(read_toml(PATCHES)) if patch else {}
     config = load_config(overrides=dict(values, strain=True, **overrides))
-    config = with_strain_line(config)
-    holder = {}
-
-    class Keep(ReferenceSolver):
-        def __init__(self, c):
-            super().__init__(c)
-            holder["solver"] = self
-
-    import master.reference as reference
-    original, reference.ReferenceSolver = reference.ReferenceSolver, Keep
-    try:
-        _, summary = run_reference(config)
-    finally:
-        reference.ReferenceSolver = original
-    pav = holder["solver"].pavement
-    damage, _ = damage_along_line(pav.strain_history(), pav.params)
-    return summary, pav.strain.line_x, damage
+    _, summary = run_reference(config, profile=True)
+    x, damage = summary.pop("damage_profile")
+    return summary, x, damage
 
 
 def convergence(cutoffs=(1, 2, 3, 5, 7, 10, 14, 20, 30, 50, 100)):

@@ -152,12 +152,23 @@ def run_reference(config, recorder=None, sink=None, progress=None, profile=False
             solver.record(recorder)
     wall = _time.perf_counter() - wall0
     rows = recorder.rows()
-    damage, peak = damage_along_line(solver.pavement.strain_history(), config.pavement)
-    summary = dict(run_summary(rows, config, solver.vehicle.static_wheel_load,
-                               fatigue_summary(damage, peak, config.pavement)),
+    line_x, damage, fatigue = line_damage(solver.pavement)
+    summary = dict(run_summary(rows, config, solver.vehicle.static_wheel_load, fatigue),
                    wall_s=wall,
                    steps=steps,
                    modes=solver.pavement.mode_count, dt=sim.dt, duration=sim.duration)
     if profile:
-        summary["damage_profile"] = (solver.pavement.strain.line_x.copy(), damage)
+        summary["damage_profile"] = (line_x, damage)
     return rows, summary
+
+
+def line_damage(pavement):
+    """(x (m), damage per pass, master.results.fatigue_summary) along the
+    pavement's line of strain output points, from its strain history (empty
+    arrays and no damage without a line)."""
+    if pavement.strain is None or pavement.strain.line_x.size == 0:
+        return np.zeros(0), np.zeros(0), fatigue_summary()
+    damage, peak = damage_along_line(pavement.strain_history(), pavement.params)
+    worst = int(np.argmax(damage))
+    line_x = pavement.strain.line_x.copy()
+    return line_x, damage, fatigue_summary(damage[worst], peak, line_x[worst])

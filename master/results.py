@@ -115,21 +115,20 @@ def load_coefficients(result, static_wheel_load, static_loads=False, run_in=0.0)
                 peak_dynamic_load_N=float(np.max(np.abs(dynamic))))
 
 
-def fatigue_summary(damage, line_peak, params):
+def fatigue_summary(damage=None, line_peak=0.0, damage_x=None):
     """The line's fatigue result: damage_per_pass (1), the largest Miner
-    damage of a pass over the output points (None without a line),
-    passes_to_failure (its inverse; None for no damage),
-    damage_x_m (where it is), line_max_strain_ue (largest tensile strain on
-    the line, microstrain). ``damage`` per point (pavement_fmu.fatigue.
-    damage_along_line), ``params`` the PavementParams (the line)."""
-    if params.strain_points == 0 or len(damage) == 0:
+    damage of a pass over the output points (``damage``; None without a
+    line), passes_to_failure (its inverse; None for no damage), damage_x_m
+    (``damage_x``, m, where it is; None when not known), line_max_strain_ue
+    (``line_peak`` (m/m), the largest tensile strain on the line, in
+    microstrain)."""
+    if damage is None:
         return dict(damage_per_pass=None, passes_to_failure=None, damage_x_m=None,
                     line_max_strain_ue=None)
-    worst = int(np.argmax(damage))
-    peak = float(damage[worst])
-    x = np.linspace(params.strain_x0, params.strain_x1, params.strain_points)
-    return dict(damage_per_pass=peak, passes_to_failure=1.0 / peak if peak > 0 else None,
-                damage_x_m=float(x[worst]), line_max_strain_ue=float(line_peak) * 1e6)
+    damage = float(damage)
+    return dict(damage_per_pass=damage, passes_to_failure=1.0 / damage if damage > 0 else None,
+                damage_x_m=None if damage_x is None else float(damage_x),
+                line_max_strain_ue=float(line_peak) * 1e6)
 
 
 def run_summary(result, config, static_wheel_load, fatigue=None):
@@ -142,7 +141,7 @@ def run_summary(result, config, static_wheel_load, fatigue=None):
     window = result[result["time"] >= sim.run_in - 1e-12]
     tires = (max(float(np.max(window[f"eps{i}"])) for i in TIRES)
              if window.size and config.pavement.strain else None)
-    fatigue = dict(fatigue or fatigue_summary([], 0.0, config.pavement))
+    fatigue = dict(fatigue or fatigue_summary())
     line = fatigue.get("line_max_strain_ue")
     return dict(responses(result, sim.run_in),
                 **load_coefficients(result, static_wheel_load, config.vehicle.static_loads,

@@ -163,11 +163,10 @@ def pavement_fatigue(slave, params):
     damage_per_pass and line_max_strain_ue, which it sets at the stop time
     from the line's strain history."""
     if params.strain_points == 0:
-        return fatigue_summary([], 0.0, params)
+        return fatigue_summary()
     damage, peak = slave.get_outputs(("damage_per_pass", "line_max_strain_ue"))
-    result = fatigue_summary([damage], peak * 1e-6, params)
     # the FMU gives the largest damage, not where it is
-    return dict(result, damage_x_m=None)
+    return fatigue_summary(damage, peak * 1e-6)
 
 
 def run_cosim(config, algorithm="jacobi", step=None, extrapolation=None, fmu_dir=None,
