@@ -162,6 +162,17 @@ class Pavement:
         if np.any(self.patch_size[0] > 0) or np.any(self.patch_size[1] > 0):
             self.patch_factors = (patch_factors(self.wavenumber_x, self.patch_size[0]),
                                   patch_factors(self.wavenumber_y, self.patch_size[1]))
+        compiled = None
+        if p.fast_kernel:
+            from . import kernels
+            if kernels.available():
+                compiled = kernels
+            else:
+                kernels.warn_unavailable()
+        #: with ``fast_kernel``, the compiled twins of the sines at the tires and
+        #: of the tails' table interpolation (bit-identical), else None: numpy
+        self._sine_kernel = compiled.block_sines if compiled else None
+        self.table_kernel = compiled.table_lookup if compiled else None
         #: the truncated modes' quasi-static share of w (pavement_fmu.tail), or None
         self.tail = StaticTail(self) if p.static_tail else None
         #: strains at the tires and along the line of output points
@@ -170,21 +181,8 @@ class Pavement:
         if p.strain:
             from .strain import StrainGauge
             self.strain = StrainGauge(self)
-        #: the fused kernel (pavement_fmu.kernels.FusedModes) or None: the numpy
-        #: path; with it the sines at the tires are compiled too
-        self.fast = None
-        self._sine_kernel = None
-        if p.fast_kernel:
-            from . import kernels
-            if kernels.available():
-                self.fast = kernels.FusedModes(self)
-                self._sine_kernel = kernels.block_sines
-                if self.tail is not None:
-                    self.tail.lookup_kernel = kernels.table_lookup
-                if self.strain is not None and self.strain.tail is not None:
-                    self.strain.tail.lookup_kernel = kernels.table_lookup
-            else:
-                kernels.warn_unavailable()
+        #: the fused kernel (pavement_fmu.kernels.FusedModes) or None: the numpy path
+        self.fast = compiled.FusedModes(self) if compiled else None
         #: what steps the modes and keeps their state (a ModeStepper): the fused
         #: kernel or the numpy path; the plate at rest until start
         self._modes = self.fast if self.fast is not None else NumpyModes(self)

@@ -69,9 +69,9 @@ class StrainTail:
         self.size = _next_power_of_two(2 * self.count_x + 2)
         self.spacing = 2.0 * p.L / self.size
         self.patch_a, self.patch_b = pavement.patch_size
-        #: the compiled interpolation (pavement_fmu.kernels.table_lookup) when
-        #: the pavement runs the fused kernel, else None: numpy
-        self.lookup_kernel = None
+        #: the compiled twin of interpolate_table (the pavement's, with the
+        #: fused kernel), or None: numpy
+        self.lookup_kernel = pavement.table_kernel
         self._key = None
 
     def _build(self, tracks, eta):

@@ -159,9 +159,9 @@ class StaticTail:
         self.track = np.zeros(4)
         self.speed = np.zeros(4)
         self._step = None                   # (dt, decay, held, ramp) of the last step
-        #: the compiled twin of interpolate_table (pavement_fmu.kernels.
-        #: table_lookup), set with the fused kernel; None: numpy
-        self.lookup_kernel = None
+        #: the compiled twin of interpolate_table (the pavement's, with the
+        #: fused kernel), or None: numpy
+        self.lookup_kernel = pavement.table_kernel
         self.start(np.zeros(4), self.track)
 
     # -- the kernel ---------------------------------------------------------------
