@@ -31,7 +31,6 @@ from pavement_fmu import Pavement as PavementModel, PavementParams
 # pythonfmu's loader finds the slave class by matching "class X(Fmi2Slave):"
 # in this file, so the shared base goes by that name here
 from fmu_src.common import TIME_SLACK, ModelSlave as Fmi2Slave, Signal, tire_names
-from pavement_fmu.fatigue import damage_along_line
 
 #: contact points of the default vehicle at t = 0 (x0 = 280 m + (l1, -l2), y0 =
 #: 12 m + (-df, -dr, df, dr)), so the FMU runs alone on the default plate
@@ -63,7 +62,7 @@ def _feedthrough():
         # the strain tail: every tire's force and position (issue 15)
         for name in ("epsx", "epsy", "eps"):
             deps[f"{name}{i + 1}"] = tail
-    deps["damage_per_pass"] = deps["line_max_strain_ue"] = tail
+    deps["damage_per_pass"] = deps["damage_x"] = deps["line_max_strain_ue"] = tail
     return deps
 
 
@@ -92,6 +91,9 @@ class Pavement(Fmi2Slave):
         Signal("damage_per_pass", "1", "the largest Miner fatigue damage over the line of "
                "strain output points (strain_points > 0), from the run's strain history; "
                "set at the stop time of fmi2SetupExperiment (0 before, and without a line)",
+               (0.0,)),
+        Signal("damage_x", "m", "x of the line's output point with the largest damage "
+               "(damage_per_pass); set with damage_per_pass (0 before, and without a line)",
                (0.0,)),
         Signal("line_max_strain_ue", "1", "the largest tensile strain on the line of strain "
                "output points over the run (microstrain); set with damage_per_pass", (0.0,)),
@@ -143,14 +145,15 @@ class Pavement(Fmi2Slave):
         self.write_outputs(*contact, strain, self._fatigue(t))    # zc, vzc, w, eps..., damage
 
     def _fatigue(self, t):
-        """(damage_per_pass, line_max_strain_ue): from the line's history at
-        the stop time (rainflow over the whole history, once), else 0."""
+        """(damage_per_pass, damage_x, line_max_strain_ue): from the line's
+        history at the stop time (rainflow over the whole history, once), else 0."""
         stop = self._stop_time
         if self.model.params.strain_points == 0 or stop is None or \
                 t < stop - TIME_SLACK * max(abs(stop), 1.0):
-            return [0.0, 0.0]
-        damage, peak = damage_along_line(self.model.strain_history(), self.model.params)
-        return [float(damage.max()), peak * 1e6]
+            return [0.0, 0.0, 0.0]
+        line_x, damage, peak = self.model.line_fatigue()
+        worst = int(damage.argmax())
+        return [float(damage[worst]), float(line_x[worst]), peak * 1e6]
 
     def get_model_state(self):
         return self.model.get_state()

@@ -19,7 +19,6 @@ from pavement_fmu import Pavement
 from . import interrupts
 from .config import step_count, with_strain_line
 from .coupling import YieldingTires, consistent_start
-from pavement_fmu.fatigue import damage_along_line
 from .results import Recorder, fatigue_summary, recorded_run, run_summary
 
 
@@ -166,9 +165,8 @@ def line_damage(pavement):
     """(x (m), damage per pass, master.results.fatigue_summary) along the
     pavement's line of strain output points, from its strain history (empty
     arrays and no damage without a line)."""
-    if pavement.strain is None or pavement.strain.line_x.size == 0:
-        return np.zeros(0), np.zeros(0), fatigue_summary()
-    damage, peak = damage_along_line(pavement.strain_history(), pavement.params)
+    line_x, damage, peak = pavement.line_fatigue()
+    if damage.size == 0:
+        return line_x, damage, fatigue_summary()
     worst = int(np.argmax(damage))
-    line_x = pavement.strain.line_x.copy()
     return line_x, damage, fatigue_summary(damage[worst], peak, line_x[worst])

@@ -39,6 +39,7 @@ from vrcommon.integrators import (ZHAI_PHI, ZHAI_PSI, ExponentialState, ZhaiStat
                                   relaxation_coefficients, relaxation_update,
                                   rk4_affine_coefficients, rk4_affine_update,
                                   zhai_stability_limit)
+from .fatigue import damage_along_line
 from .laws import (cubic_force, modal_acceleration, modal_coefficients, modal_force,
                    nonlinear_force, restoring_force)
 from .params import EXPONENTIAL, PavementParams
@@ -336,6 +337,15 @@ class Pavement:
         if self.strain is None:
             return np.zeros((2, 0, 0))
         return self.strain.history()
+
+    def line_fatigue(self):
+        """(x (m), damage per pass, largest tensile strain (m/m)) along the
+        line of strain output points, from its strain history so far (empty
+        arrays and 0 without a line)."""
+        if self.strain is None or self.strain.line_x.size == 0:
+            return np.zeros(0), np.zeros(0), 0.0
+        damage, peak = damage_along_line(self.strain_history(), self.params)
+        return self.strain.line_x.copy(), damage, peak
 
     def contact_flexibility(self, x, y):
         """The static tail's flexibility at the tires (m/N), shape (4, 4): w_i

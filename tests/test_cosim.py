@@ -162,3 +162,20 @@ def test_verify_bad_options_are_one_line(args, name, capsys):
     assert main(["verify", *args]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and name in err[0], err
+
+
+def test_co_simulation_reports_the_references_fatigue_and_where_it_is(fmu_dir):
+    """With strain and a line of output points, Pavement.fmu's damage_per_pass,
+    damage_x and line_max_strain_ue give the reference solver's fatigue result
+    (iterated at H = dt the two runs are the same computation up to the
+    fixed-point tolerance), and the worst point is one of the line's."""
+    line = ["strain=true", "static_loads=true", "strain_points=9", "strain_x0=282",
+            "strain_x1=286", "strain_y=10.1", "patch_a1=0.23", "patch_b1=0.16"]
+    cfg = load_config(overrides=SHORT + line)
+    _, ref = run_reference(cfg)
+    _, summary = run_cosim(cfg, "iterative", fmu_dir=fmu_dir)
+    assert ref["damage_per_pass"] > 0
+    assert summary["damage_per_pass"] == pytest.approx(ref["damage_per_pass"], rel=1e-6)
+    assert summary["line_max_strain_ue"] == pytest.approx(ref["line_max_strain_ue"], rel=1e-6)
+    assert summary["damage_x_m"] == ref["damage_x_m"]
+    assert summary["damage_x_m"] in np.linspace(282, 286, 9)

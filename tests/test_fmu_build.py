@@ -83,7 +83,8 @@ def test_interface_names_and_direct_dependencies(fmus):
     assert inputs(pav) == tires("Ft", "xt", "yt", "vxt")
     assert {u.variable.name for u in pav.outputs} == (tires("zc", "vzc", "w", "epsx", "epsy",
                                                              "eps")
-                                                       | {"damage_per_pass", "line_max_strain_ue"})
+                                                       | {"damage_per_pass", "damage_x",
+                                                          "line_max_strain_ue"})
     deps = {u.variable.name: {d.name for d in u.dependencies} for u in veh.outputs}
     assert deps["Ft2"] == {"zc2", "vzc2"} and deps["ab"] == set() and deps["xt1"] == set()
     deps = {u.variable.name: {d.name for d in u.dependencies} for u in pav.outputs}
@@ -91,7 +92,7 @@ def test_interface_names_and_direct_dependencies(fmus):
     # tire's own speed (the tail's memory); vzc does not take the forces
     assert deps["w1"] == tires("Ft", "xt", "yt") | {"vxt1"}
     assert deps["zc1"] == deps["w1"] and deps["vzc1"] == {"xt1", "yt1", "vxt1"}
-    assert deps["eps3"] == tires("Ft", "xt", "yt") == deps["damage_per_pass"]
+    assert deps["eps3"] == tires("Ft", "xt", "yt") == deps["damage_per_pass"] == deps["damage_x"]
     assert {u.variable.name for u in veh.initialUnknowns} == {u.variable.name
                                                               for u in veh.outputs}
 

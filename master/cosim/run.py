@@ -160,13 +160,13 @@ ESTIMATED = {"vehicle": tuple(FORCES) + ("ab",),
 
 def pavement_fatigue(slave, params):
     """The fatigue result (master.results.fatigue_summary) from Pavement.fmu's
-    damage_per_pass and line_max_strain_ue, which it sets at the stop time
-    from the line's strain history."""
+    damage_per_pass, damage_x and line_max_strain_ue, which it sets at the
+    stop time from the line's strain history."""
     if params.strain_points == 0:
         return fatigue_summary()
-    damage, peak = slave.get_outputs(("damage_per_pass", "line_max_strain_ue"))
-    # the FMU gives the largest damage, not where it is
-    return fatigue_summary(damage, peak * 1e-6)
+    damage, where, peak = slave.get_outputs(("damage_per_pass", "damage_x",
+                                             "line_max_strain_ue"))
+    return fatigue_summary(damage, peak * 1e-6, where)
 
 
 def run_cosim(config, algorithm="jacobi", step=None, extrapolation=None, fmu_dir=None,
