@@ -38,14 +38,12 @@ import numpy as np
 
 from .model import _mode_sines
 from .patch import patch_factors
-from .tail import _next_power_of_two, interpolate_table, round_track
+from .tail import _next_power_of_two, interpolate_table, round_track, truncated_strip_sums
 
 #: the strain tail's double series runs to wavenumbers STRAIN_REACH k in both
 #: directions, k = (K/D)^(1/4); measured in docs/MODEL.md section 11.3 (the
 #: rest then about 0.2 % of the strain under a truck tire's patch)
 STRAIN_REACH = 40.0
-#: rows m of the double series handled at once (memory: BLOCK x N floats)
-BLOCK = 2048
 
 
 class StrainTail:
@@ -86,15 +84,8 @@ class StrainTail:
             * (np.sin(np.outer(b, eta)) * sinc_y.T)[:, None, :]
         W = np.stack([base, base * (b ** 2)[:, None, None]], axis=-1)
         E = len(tracks)
-        W = W.reshape(self.count_y, -1)
-        S = np.empty((self.count_x, W.shape[1]))
-        for start in range(0, self.count_x, BLOCK):
-            rows = a[start:start + BLOCK]
-            G = 1.0 / (self.D * (rows[:, None] ** 2 + b[None, :] ** 2) ** 2 + self.K)
-            kept = max(0, min(self.NM - start, len(rows)))
-            G[:kept, :self.NN] = 0.0                                 # the retained modes
-            S[start:start + len(rows)] = G @ W
-        S = S.reshape(self.count_x, E, 4, 2)
+        S = truncated_strip_sums(self.D, self.K, self.NM, self.NN, a, b,
+                                 W.reshape(self.count_y, -1)).reshape(self.count_x, E, 4, 2)
         coefficient = S * sinc_x.T[:, None, :, None]
         coefficient[..., 0] *= (a ** 2)[:, None, None]
         padded = np.zeros((self.size, E, 4, 2))

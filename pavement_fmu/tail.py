@@ -21,6 +21,13 @@ edges included. T is tabulated once by one real FFT (exact at the grid
 points, linear in between, spacing ``2L / N``) and looked up at the tires'
 offsets every step.
 
+**Contact patches** (issue 15; docs/MODEL.md section 11.1). With a patch
+a x b on a tire the deflection it sees is the patch mean under the other
+tires' uniform loads: T's coefficients become sinc_im sinc_jm S_ij(a_m),
+S_ij the strip sum with sinc_in sinc_jn inside, which has no closed form
+and is summed term by term (truncated_strip_sums); the tables are then per
+pair of tire classes (track, a, b). Point loads keep Levy's closed form.
+
 **Memory (the asphalt's relaxation).** Each truncated mode is a quasi-static
 Burgers mode: K1 U + X1 + X2 = R with eq. (14), so its compliance is
 
@@ -52,6 +59,7 @@ enter the tire damper only through dF/dt).
 import numpy as np
 
 from .flexibility import coincident_rest, retained_strip_flexibility, strip_flexibility
+from .patch import patch_factors
 
 #: the m series of T runs until a_m = TAIL_REACH k, k = (K/D)^(1/4); the rest at
 #: a coincident point, about (k / a_M)^2 / pi of the static deflection, is added
@@ -61,6 +69,12 @@ from .flexibility import coincident_rest, retained_strip_flexibility, strip_flex
 TAIL_REACH = 100.0
 #: the strips n > NN that set the tail's asphalt share q: this many terms
 SHARE_TERMS = 200_000
+#: with contact patches the strip sums have no closed form and are summed term
+#: by term to b_n = PATCH_REACH k (the patch factors make the terms fall like
+#: b^-6; measured in docs/MODEL.md section 11.1)
+PATCH_REACH = 40.0
+#: rows m of a term-by-term strip sum handled at once (memory: BLOCK x N floats)
+BLOCK = 2048
 #: the tables are built for the tracks rounded to this many decimals of a metre
 #: (a micrometre), the memory for the speeds to this many of a m/s: a track or
 #: a speed that a master extrapolates keeps its tables and fit, and a real
@@ -100,6 +114,23 @@ def interpolate_table(flat, row, d, period, spacing, kernel=None):
     at = row + i
     low = flat[at]
     return low + (u - i) * (flat[at + 1] - low)
+
+
+def truncated_strip_sums(D, K, NM, NN, a, b, weights):
+    """sum_n weights[n, k] / (D (a_m^2 + b_n^2)^2 + K) over the modes that are
+    not retained, shape (M, K): the strip sums of the patch tails (deflection
+    and strain). D (N m), K (N/m^3), a (M,) and b (N,) wavenumbers (1/m),
+    a's first NM entries and b's first NN the retained m and n (a = [0] is
+    counted as a retained m, the a -> 0 limit of the retained strips);
+    weights (N, K) in any unit, the result in that unit times m^2/N."""
+    S = np.empty((len(a), weights.shape[1]))
+    for start in range(0, len(a), BLOCK):
+        rows = a[start:start + BLOCK]
+        G = 1.0 / (D * (rows[:, None] ** 2 + b[None, :] ** 2) ** 2 + K)
+        kept = max(0, min(NM - start, len(rows)))
+        G[:kept, :NN] = 0.0                                          # the retained modes
+        S[start:start + len(rows)] = G @ weights
+    return S
 
 
 def _next_power_of_two(n):
@@ -143,13 +174,17 @@ class StaticTail:
         self.size = _next_power_of_two(2 * self.count + 2)      # FFT length over 2L
         self.spacing = 2.0 * p.L / self.size                    # grid of T (m)
         self.wavenumbers = np.arange(1, self.count + 1) * np.pi / p.L
+        #: contact patches a x b (m), shape (4,) each (0: point loads, the
+        #: closed-form strip sums)
+        self.patch_a, self.patch_b = pavement.patch_size
+        self.count_y = max(int(np.ceil(PATCH_REACH * wavenumber * p.B / np.pi)), self.NN + 1)
         self.viscoelastic = p.viscoelastic
         if p.viscoelastic:
             b = pavement.burgers
             self.share = self._asphalt_share(s.d_asphalt)
             self.rates, self.residues = burgers_mode_memory(
                 self.share, p.E1, b["A"], b["alpha"], b["B"], b["beta"])
-        self._tracks = None
+        self._tire_classes = None
         self._track_key = None
         self._raw_track = None
         self._raw_memory = None
@@ -181,28 +216,67 @@ class StaticTail:
                                                self.B)
         return S
 
+    def _classes(self, y):
+        """Each tire's (track (m), patch a, patch b (m)): the tables are per
+        pair of these."""
+        return [(float(v), float(a), float(b)) for v, a, b in zip(y, self.patch_a, self.patch_b)]
+
+    def _patch_strips(self, pairs):
+        """c_m = sinc_i(a_m) sinc_j(a_m) S_ij(a_m) (m^2/N) at the tail's
+        wavenumbers and at a = 0, for pairs of tire classes (one of them with
+        a patch): S_ij the strip sum (2/B) sum_n sin(b_n y_i) sin(b_n y_j)
+        sinc_i(b_n) sinc_j(b_n) / (D (a^2 + b^2)^2 + K) over the modes not
+        retained, term by term to PATCH_REACH k. Shapes (M, P), (P,)."""
+        b = np.arange(1, self.count_y + 1) * np.pi / self.B
+        first, second = zip(*pairs)
+
+        def factors(classes):
+            y, size_a, size_b = (np.array(v) for v in zip(*classes))
+            return y, size_a, patch_factors(b, size_b).T                # (N, P)
+        y1, a1, sinc1 = factors(first)
+        y2, a2, sinc2 = factors(second)
+        weights = (2.0 / self.B) * np.sin(np.outer(b, y1)) * np.sin(np.outer(b, y2)) \
+            * sinc1 * sinc2
+        S = truncated_strip_sums(self.D, self.K, self.NM, self.NN, self.wavenumbers, b, weights)
+        S *= (patch_factors(self.wavenumbers, a1) * patch_factors(self.wavenumbers, a2)).T
+        S0 = truncated_strip_sums(self.D, self.K, self.NM, self.NN, np.zeros(1), b, weights)[0]
+        return S, S0
+
     def _build(self, y):
-        """T tables for every pair of the tracks y (m), shape (pairs, size/2 + 2)."""
-        tracks = sorted(set(float(v) for v in y))
-        pairs = [(a, b) for i, a in enumerate(tracks) for b in tracks[i:]]
-        self._pair_of = np.array([[pairs.index((min(a, b), max(a, b))) for b in y] for a in y])
+        """T tables for every pair of the tires' classes (track y (m) and patch),
+        shape (pairs, size/2 + 2)."""
+        classes = self._classes(y)
+        kinds = sorted(set(classes))
+        pairs = [(a, b) for i, a in enumerate(kinds) for b in kinds[i:]]
+        self._pair_of = np.array([[pairs.index((min(a, b), max(a, b))) for b in classes]
+                                  for a in classes])
         half = self.size // 2
         self.tables = np.empty((len(pairs), half + 2))
         self.strips = {}
         padded = np.zeros(self.size)
         M = self.count
         rest = coincident_rest(self.D, self.L, M)
+        patched = [k for k, (a, b) in enumerate(pairs) if a[1:] != (0.0, 0.0) or b[1:] != (0.0, 0.0)]
+        if patched:
+            patch_S, patch_S0 = self._patch_strips([pairs[k] for k in patched])
         for k, (a, b) in enumerate(pairs):
-            S = self._strip_tail(self.wavenumbers, a, b)
+            if k in patched:
+                # the patch factors make the m series converge: no rest to add
+                column = patched.index(k)
+                S, S0, coincident = patch_S[:, column], patch_S0[column], 0.0
+            else:
+                S = self._strip_tail(self.wavenumbers, a[0], b[0])
+                S0 = float(self._strip_tail(np.zeros(1), a[0], b[0])[0]) if a == b else None
+                coincident = rest
             if a == b:
-                self.strips[(a, b)] = (S, float(self._strip_tail(np.zeros(1), a, b)[0]))
+                self.strips[(a, b)] = (S, S0)
             padded[1:M + 1] = S
             T = np.fft.rfft(padded).real / self.L
             if a == b:
-                T[0] += rest
+                T[0] += coincident
             self.tables[k, :half + 1] = T
             self.tables[k, half + 1] = T[half - 1]          # T is even about L
-        self._tracks = tuple(float(v) for v in y)
+        self._tire_classes = classes
         self._flat = self.tables.ravel()
         #: flat offset of each tire pair's row in the tables
         self._row = self._pair_of * self.tables.shape[1]
@@ -212,7 +286,7 @@ class StaticTail:
         #: R_ii away from the edges (m/N): T(0) less the image's constant
         self._interior = np.array([self.tables[self._pair_of[i, i], 0]
                                    + self.strips[(v, v)][1] / (2.0 * self.L)
-                                   for i, v in enumerate(self._tracks)])
+                                   for i, v in enumerate(self._tire_classes)])
 
     def _ensure(self, y):
         y = np.asarray(y, dtype=float)
@@ -258,7 +332,7 @@ class StaticTail:
         weight = np.empty((2, 4))
         a2 = self.wavenumbers ** 2
         for i, v in enumerate(speeds):
-            S, S0 = self.strips[(self._tracks[i], self._tracks[i])]
+            S, S0 = self.strips[(self._tire_classes[i], self._tire_classes[i])]
             interior = self._interior[i]
             for k, lam in enumerate(self.rates):
                 if v == 0.0:

@@ -80,6 +80,18 @@ def test_burgers_mode_memory_has_the_modes_creep_limits():
                                                  / E1, rel=1e-12)
 
 
+def _standing_creep(tail, x, y, force):
+    """(R F (m), shape (4,), and tire 1's w after 40 s (m), 15 times the slow
+    time 1 / lambda1): the tail under a constant force standing at x, y."""
+    tail.start(force, y)
+    instant = tail.flexibility(x, y) @ force
+    tail.memory(x, y, np.zeros(4))
+    for _ in range(400):
+        tail.predict(0.1)
+        tail.accept(force)
+    return instant, instant[0] + tail.memory(x, y, np.zeros(4))[0]
+
+
 def test_standing_load_creeps_to_the_relaxed_tail():
     """At v = 0 under a constant force the tail creeps from R(E1) to the
     flexibility with the asphalt relaxed (D = D_base, the Burgers asphalt has
@@ -91,13 +103,7 @@ def test_standing_load_creeps_to_the_relaxed_tail():
     tail, s, p = pav.tail, pav.section, pav.params
     force = np.array([1e4, 0.0, 0.0, 0.0])
     x = np.array([300.0, 295.0, 300.0, 295.0])
-    tail.start(force, Y)
-    instant = tail.flexibility(x, Y) @ force
-    tail.memory(x, Y, np.zeros(4))
-    for _ in range(400):                         # 40 s, 15 times the slow time 1/lambda1
-        tail.predict(0.1)
-        tail.accept(force)
-    w = instant[0] + tail.memory(x, Y, np.zeros(4))[0]
+    instant, w = _standing_creep(tail, x, Y, force)
     relaxed = (static_flexibility(s.d_base, p.K, p.L, p.B, x[:1], Y[:1], reach=REACH)
                - retained_flexibility(s.d_base, p.K, p.L, p.B, 729, 29, x[:1], Y[:1]))[0, 0]
     assert w == pytest.approx(relaxed * force[0], rel=1e-2)
@@ -246,3 +252,87 @@ def test_neumann_series_meets_its_remainder_bound():
             assert np.abs(_neumann_solve(G, r, terms) - exact).max() <= target + 1e-15 * size
             if terms > 1:        # one term fewer would not do in the bound
                 assert norm ** (terms - 1) * size / (1 - norm) > target
+
+
+# -- contact patches (issue 15): the tail's strip sums with the patch factors ------------
+#: a 60 m x 8 m plate under the paper's truck with Huang's truck-tire patches
+#: (master/data/truck_patches.toml): the far double series stays cheap
+PATCH_X = np.array([33.29, 28.52, 33.29, 28.52])
+PATCH_Y = np.array([2.1, 2.2, 5.9, 5.8])
+PATCH_A = np.array([0.2283, 0.3391, 0.2283, 0.3391])
+PATCH_B = np.array([0.1572, 0.2335, 0.1572, 0.2335])
+
+
+def _patched(**kw):
+    sizes = {f"patch_{side}{i + 1}": float(v) for side, values in (("a", PATCH_A),
+             ("b", PATCH_B)) for i, v in enumerate(values)}
+    return _pavement(L=60.0, B=8.0, **sizes, **kw)
+
+
+def _navier_patch_flexibility(D, K, L, B, keep=(0, 0), reach=300.0):
+    """Independent sum: the patch-mean deflection at each tire under a unit
+    uniform load on each tire's patch, Navier's double series
+    (4 / (L B)) sum sin sin sinc sinc ... / (D (a^2 + b^2)^2 + K) over the
+    modes m > keep[0] or n > keep[1], to a_m, b_n <= reach k (measured: 300
+    and 400 agree to 1e-10; the patch factors make the terms fall fast)."""
+    from pavement_fmu.patch import patch_factors
+    k = (K / D) ** 0.25
+    a = np.arange(1, int(reach * k * L / np.pi) + 1) * np.pi / L
+    b = np.arange(1, int(reach * k * B / np.pi) + 1) * np.pi / B
+    px = np.sin(np.outer(PATCH_X, a)) * patch_factors(a, PATCH_A)
+    py = np.sin(np.outer(PATCH_Y, b)) * patch_factors(b, PATCH_B)
+    R = np.zeros((4, 4))
+    for start in range(0, len(a), 2000):
+        G = 1.0 / (D * (a[start:start + 2000, None] ** 2 + b[None, :] ** 2) ** 2 + K)
+        kept = max(0, min(keep[0] - start, G.shape[0]))
+        G[:kept, :keep[1]] = 0.0
+        rows = px[:, start:start + 2000]
+        R += np.einsum("im,jm,mn,in,jn->ij", rows, rows, G, py, py, optimize=True)
+    return R * 4.0 / (L * B)
+
+
+def test_patch_tail_plus_retained_modes_give_the_exact_patch_deflection():
+    """A linear elastic plate at rest under four patch loads: the retained
+    modes plus the patch-aware tail give the patch-mean deflection of the far
+    Navier series (an independent sum), at two truncations (measured 2.8e-6
+    and 3.2e-7, the table's linear interpolation at TAIL_REACH; the
+    point-load tail it replaces was off by 4 % of MZr here)."""
+    forces = np.array([31e3, 63e3, 38e3, 51e3])
+    linear = dict(beta5=0.0, beta6=0.0, beta7=0.0, viscoelastic=False)
+    probe = _patched(NM=1, NN=1)
+    exact = _navier_patch_flexibility(probe.section.bending_stiffness, probe.params.K,
+                                      60.0, 8.0) @ forces
+    for nm, nn in [(40, 3), (150, 8)]:
+        pav = _patched(NM=nm, NN=nn, **linear)
+        pav.start(forces, PATCH_X, PATCH_Y)
+        w = pav.contact(PATCH_X, PATCH_Y, np.zeros(4), forces)[2]
+        np.testing.assert_allclose(w, exact, rtol=1e-5)
+        assert np.abs(w / exact - 1).max() < 0.1 * np.abs(
+            _point_tail_deflection(nm, nn, forces, linear) / exact - 1).max()
+
+
+def _point_tail_deflection(nm, nn, forces, linear):
+    """The retained patch modes with the point load's tail (the tail before
+    it had the patch factors): the patch sizes are seen by the modes only."""
+    pav = _patched(NM=nm, NN=nn, **linear)
+    point = _pavement(L=60.0, B=8.0, NM=nm, NN=nn, **linear).tail
+    pav.start(forces, PATCH_X, PATCH_Y)
+    bare = pav.contact(PATCH_X, PATCH_Y, np.zeros(4), np.zeros(4))[2] \
+        - pav.tail.flexibility(PATCH_X, PATCH_Y) @ np.zeros(4)
+    return bare + point.flexibility(PATCH_X, PATCH_Y) @ forces
+
+
+def test_patch_tail_creeps_to_the_relaxed_patch_tail():
+    """At v = 0 under a constant patch load the tail creeps from its E1 value
+    to the truncated modes' flexibility with the asphalt relaxed (D = D_base):
+    the far Navier series over the truncated modes alone at D_base, an
+    independent sum. The tail's one asphalt share q leaves it short by
+    0.51 % at c = 2 for the point load on this plate, 0.39 % for the patch
+    (measured); the check is to 1 %."""
+    pav = _patched(NM=73, NN=10, beta5=0.0, beta6=0.0, beta7=0.0)    # c = 2
+    tail, s, p = pav.tail, pav.section, pav.params
+    force = np.array([1e4, 0.0, 0.0, 0.0])
+    instant, w = _standing_creep(tail, PATCH_X, PATCH_Y, force)
+    relaxed = _navier_patch_flexibility(s.d_base, p.K, 60.0, 8.0, keep=(73, 10))[0, 0]
+    assert w == pytest.approx(relaxed * force[0], rel=1e-2)
+    assert instant[0] < 0.8 * w
