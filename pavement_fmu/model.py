@@ -151,6 +151,7 @@ class Pavement:
         #: Zhai's psi, phi from the second step on (eq. 19)
         self.zhai_parameters = (ZHAI_PSI, ZHAI_PHI)
         self._rk4_cache = (None, None, None)
+        self._dt = 0.0                      # the step being taken (s)
         self._relax_cache = (None, None, None, None)
         #: ((x bytes, patch sines, point sines), (y bytes, ...)) of the last positions
         self._shape_cache = ((None, None, None), (None, None, None))
@@ -442,6 +443,7 @@ class Pavement:
         if self.tail is not None:
             self.tail.predict(dt)
         self._modes.predict(dt)
+        self._dt = dt
 
     def accept(self, force, x, y):
         """Finish a step with the tire forces (N) at (x, y) (m) at its end."""
@@ -449,7 +451,7 @@ class Pavement:
             self.tail.accept(force)
         self._modes.accept(force, x, y)
         if self.strain is not None:
-            self.strain.record(self._modes.displacement(), x, y, force)
+            self.strain.record(self._modes.displacement(), x, y, force, self._dt)
 
     def get_state(self):
         state, internal = self._modes.state()
@@ -460,6 +462,7 @@ class Pavement:
         if self.params.strain_points:
             # the line's history is not state: a restore cuts it back to here
             saved["strain_samples"] = self.strain.samples
+            saved["strain_memory"] = self.strain.memory_state()
         return saved
 
     def set_state(self, state):
@@ -469,6 +472,7 @@ class Pavement:
             self.tail.set_state(state["tail"])
         if "strain_samples" in state:
             self.strain.truncate(int(state["strain_samples"]))
+            self.strain.set_memory_state(state["strain_memory"])
 
 
 # -- how the modes are stepped ---------------------------------------------------------------

@@ -38,7 +38,8 @@ import numpy as np
 
 from .model import _mode_sines
 from .patch import patch_factors
-from .tail import _next_power_of_two, interpolate_table, round_track, truncated_strip_sums
+from .tail import (BLOCK, _next_power_of_two, burgers_mode_memory, interpolate_table, round_track,
+                   truncated_strip_sums)
 
 #: the strain tail's double series runs to wavenumbers STRAIN_REACH k in both
 #: directions, k = (K/D)^(1/4); measured in docs/MODEL.md section 11.3 (the
@@ -71,6 +72,34 @@ class StrainTail:
         #: fused kernel), or None: numpy
         self.lookup_kernel = pavement.table_kernel
         self._key = None
+        #: the asphalt's relaxation of the truncated modes (Burgers asphalt):
+        #: rates lambda_k (1/s), residues r_k (1/s), shape (2,); None: elastic
+        self.memory = None
+        if p.viscoelastic:
+            b = pavement.burgers
+            self.share = self._asphalt_share(pavement.section.d_asphalt)
+            self.memory = burgers_mode_memory(self.share, p.E1, b["A"], b["alpha"], b["B"],
+                                              b["beta"])
+
+    def _asphalt_share(self, d_asphalt):
+        """q of the tail's modes, D_asphalt s^4 / (D s^4 + K), averaged with
+        the weights of their strain under the tires' own patches, |(a^2 +
+        b^2) sinc_m sinc_n| / (D s^4 + K) (the modes that carry the strain
+        near the loads; absolute values keep the mean within q's range)."""
+        a = np.arange(1, self.count_x + 1) * np.pi / self.L
+        b = np.arange(1, self.count_y + 1) * np.pi / self.B
+        sinc = np.abs(patch_factors(b, self.patch_b)).sum(axis=0)                  # (N,)
+        sinc_x = np.abs(patch_factors(a, self.patch_a)).sum(axis=0)                # (M,)
+        total = weighted = 0.0
+        for start in range(0, len(a), BLOCK):
+            rows = a[start:start + BLOCK, None]
+            s4 = (rows ** 2 + b[None, :] ** 2) ** 2
+            w = np.sqrt(s4) * sinc_x[start:start + BLOCK, None] * sinc / (self.D * s4 + self.K)
+            kept = max(0, min(self.NM - start, len(rows)))
+            w[:kept, :self.NN] = 0.0                                   # the retained modes
+            total += w.sum()
+            weighted += (w * d_asphalt * s4 / (self.D * s4 + self.K)).sum()
+        return float(weighted / total)
 
     def _build(self, tracks, eta):
         """Tables T, shape (E, 4, 2, size/2 + 2): output track e, tire j,
@@ -154,12 +183,20 @@ class StrainGauge:
         sy = np.sin(pavement.wavenumber_y * p.strain_y)
         self._line_sy = np.array([sy, sy * self.b2]).T               # (NN, 2)
         self.tail = StrainTail(pavement) if p.static_tail else None
+        #: the line's memory of the truncated modes (docs/MODEL.md section
+        #: 11.2): (rates, residues) of the strain tail, or None (elastic)
+        self.memory = None if self.tail is None or self.line_x.size == 0 else self.tail.memory
         self.pavement = pavement
         self.clear()
 
     def clear(self):
-        """Forget the line's history."""
+        """Forget the line's history: no strain before now (as X1 = X2 = 0)."""
         self._samples = []
+        #: Z_k, shape (2 rates, 2 components, P) (m/m s): the line's elastic
+        #: tail strain filtered by e^{-lambda_k t}; and that strain at the
+        #: last sample (2, P), None before the first
+        self.line_memory = np.zeros((2, 2, self.line_x.size))
+        self.line_tail = None
 
     def _tail_tables(self, y):
         self.tail.ensure(np.append(np.asarray(y, dtype=float), self.line_y), y)
@@ -180,23 +217,53 @@ class StrainGauge:
         return eps_x, eps_y
 
     def on_line(self, U, x, y, force):
-        """(eps_x, eps_y) (m/m), shape (P,) each, at the line's points, the
-        tires at (x, y) (m) with forces ``force`` (N)."""
-        if self.line_x.size == 0:
-            return np.zeros(0), np.zeros(0)
+        """(retained, tail) strains (eps_x, eps_y) (m/m), shape (2, P) each, at
+        the line's points, the tires at (x, y) (m) with forces ``force`` (N);
+        the tail elastic (0 without ``static_tail``)."""
         along = U @ self._line_sy                                     # (NM, 2)
-        eps_x = self.zeta * (self._line_sx @ (self.a2 * along[:, 0]))
-        eps_y = self.zeta * (self._line_sx @ along[:, 1])
-        if self.tail is not None:
-            self._tail_tables(y)
-            tail = self.zeta * self.tail.curvature_sums(4, self.line_x, x, force)
-            eps_x, eps_y = eps_x + tail[0], eps_y + tail[1]
-        return eps_x, eps_y
+        retained = self.zeta * np.array([self._line_sx @ (self.a2 * along[:, 0]),
+                                         self._line_sx @ along[:, 1]])
+        if self.tail is None:
+            return retained, np.zeros_like(retained)
+        self._tail_tables(y)
+        return retained, self.zeta * self.tail.curvature_sums(4, self.line_x, x, force)
 
-    def record(self, U, x, y, force):
-        """Append the line's strains at this instant to the history."""
-        if self.line_x.size:
-            self._samples.append(np.array(self.on_line(U, x, y, force)))
+    def _relax(self, tail, dt):
+        """Advance the line's memory over dt (s) with the elastic tail strain
+        linear from the last sample's to ``tail``: exact (the line's strains
+        are outputs: the step's end is known when they are recorded)."""
+        if self.line_tail is not None and dt > 0.0:
+            rates = self.memory[0][:, None, None]
+            decay = np.exp(-rates * dt)
+            held = (1.0 - decay) / rates
+            ramp = (dt - held) / (rates * dt)
+            self.line_memory = decay * self.line_memory + held * self.line_tail \
+                + ramp * (tail - self.line_tail)
+        self.line_tail = tail
+
+    def record(self, U, x, y, force, dt=0.0):
+        """Append the line's strains at this instant, dt (s) after the last
+        sample (0: the first), to the history: retained modes, the elastic
+        tail and its relaxation, sum_k r_k Z_k."""
+        if self.line_x.size == 0:
+            return
+        retained, tail = self.on_line(U, x, y, force)
+        sample = retained + tail
+        if self.memory is not None:
+            self._relax(tail, dt)
+            sample = sample + np.tensordot(self.memory[1], self.line_memory, axes=1)
+        self._samples.append(sample)
+
+    def memory_state(self):
+        return {"line_memory": self.line_memory.copy(),
+                "line_tail": None if self.line_tail is None else self.line_tail.copy()}
+
+    def set_memory_state(self, state):
+        self.line_memory = np.array(state["line_memory"], dtype=float).reshape(
+            self.line_memory.shape)
+        tail = state["line_tail"]
+        self.line_tail = None if tail is None else np.array(tail, dtype=float).reshape(
+            2, self.line_x.size)
 
     @property
     def samples(self):

@@ -379,9 +379,9 @@ MISFITS = {
         _set(("prev",), _nan_at_first), "state.prev[0, 0] = nan is not finite"),
     "an output of a healthy state is inf": (
         _set(("signals",), lambda s: np.concatenate([s[:-1], [np.inf]])),
-        "state.outputs[25] = inf is not finite"),
+        "state.outputs[26] = inf is not finite"),
     "one signal short": (_set(("signals",), lambda s: s[:-1]), "state.signals is a float64 "
-                         "array of shape (41,), a float64 array of shape (42,) here"),
+                         "array of shape (42,), a float64 array of shape (43,) here"),
     "a negative step count": (_set(("clock",), lambda c: (c[0], -1, c[2])), "state.clock"),
     "a clock of an int time": (_set(("clock",), lambda c: (0, c[1], c[2])),
                                "state.clock[0] is a int, a float here"),

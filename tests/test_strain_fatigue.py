@@ -189,3 +189,85 @@ def test_the_truck_patch_file_holds_the_documented_rule():
     p = config.pavement
     np.testing.assert_allclose([p.patch_a1, p.patch_a2, p.patch_a3, p.patch_a4], a, atol=1e-4)
     np.testing.assert_allclose([p.patch_b1, p.patch_b2, p.patch_b3, p.patch_b4], b, atol=1e-4)
+
+
+def _truncated_creep_series(pav, force, xe, ye, t, reach=40.0):
+    """Independent sum: the strain (eps_x, eps_y) (m/m) at points xe (m) of
+    track ye at time t (s) after a constant patch load ``force`` (N) was put
+    on tire 1, from the modes the pavement does not retain, each creeping
+    with its own asphalt share q_mn (pavement_fmu.tail.burgers_mode_memory:
+    the quasi-static Burgers mode's compliance J(t) = 1 + sum_k r_k / lambda_k
+    (1 - e^(-lambda_k t))), Navier's series to a_m, b_n <= reach k."""
+    from pavement_fmu.tail import burgers_mode_memory
+    s, p, burgers = pav.section, pav.params, pav.burgers
+    D, K = s.bending_stiffness, p.K
+    k = (K / D) ** 0.25
+    a = np.arange(1, int(reach * k * L / np.pi) + 1) * np.pi / L
+    b = np.arange(1, int(reach * k * B / np.pi) + 1) * np.pi / B
+    s4 = (a[:, None] ** 2 + b[None, :] ** 2) ** 2
+    rates, residues = burgers_mode_memory(s.d_asphalt * s4 / (D * s4 + K), p.E1, burgers["A"],
+                                          burgers["alpha"], burgers["B"], burgers["beta"])
+    G = (1.0 + (residues / rates * (1.0 - np.exp(-rates * t))).sum(axis=0)) / (D * s4 + K)
+    G[:p.NM, :p.NN] = 0.0                                             # the retained modes
+    sx = np.sin(np.outer(a, xe)) * (np.sin(a * X[0]) * patch_factors(a, [PATCH_A])[0])[:, None]
+    sy = np.sin(b * ye) * np.sin(b * Y[0]) * patch_factors(b, [PATCH_B])[0]
+    zeta = p.h1 - s.z0
+    scale = 4.0 * force / (L * B) * zeta
+    return scale * np.array([(a[:, None] ** 2 * sx).T @ (G @ sy), sx.T @ (G @ (b ** 2 * sy))])
+
+
+def test_line_strain_creeps_as_each_truncated_mode_under_a_standing_load():
+    """The line's strain tail with the asphalt's relaxation (docs/MODEL.md
+    section 11.2): under a patch load standing from t = 0, the retained modes
+    held at rest, the line's strains follow the truncated modes' exact creep
+    with each mode's own q (an independent per-mode sum) at c = 2. Measured:
+    0.37 % of the largest strain at t = 0 (the tail's table, elastic), 0.38-
+    0.51 % later, and the creep itself (4-45 % of the elastic strain from
+    0.02 to 2 s) to 0.69-0.82 % of its size; checked to 1 % and 2 %."""
+    patches = {f"patch_{side}{i}": v for i in (1, 2, 3, 4)
+               for side, v in (("a", PATCH_A), ("b", PATCH_B))}
+    points = np.linspace(8.0, 12.0, 17)
+    pav = Pavement(PavementParams(L=L, B=B, NM=24, NN=10, beta5=0.0, beta6=0.0, beta7=0.0,
+                                  fast_kernel=False, strain=True, strain_points=points.size,
+                                  strain_x0=points[0], strain_x1=points[-1], strain_y=Y[0],
+                                  **patches))
+    gauge, force, dt = pav.strain, np.array([1e4, 0.0, 0.0, 0.0]), 2e-3
+    rest = np.zeros((24, 10))
+    gauge.clear()
+    gauge.record(rest, X, Y, force)
+    for _ in range(1000):
+        gauge.record(rest, X, Y, force, dt)
+    history = gauge.history()
+    start = _truncated_creep_series(pav, force[0], points, Y[0], 0.0)
+    for t in (0.02, 0.1, 0.5, 2.0):
+        exact = _truncated_creep_series(pav, force[0], points, Y[0], t)
+        model = history[:, int(round(t / dt)), :]
+        assert np.abs(model - exact).max() < 1e-2 * np.abs(exact).max(), t
+        creep, exact_creep = model - history[:, 0, :], exact - start
+        assert np.abs(creep - exact_creep).max() < 2e-2 * np.abs(exact_creep).max(), t
+    assert np.abs(exact_creep).max() > 0.3 * np.abs(start).max()      # the creep is real
+
+
+def test_a_restored_state_repeats_the_lines_strains_and_memory_bitwise():
+    """Pavement.get_state / set_state carry the line's memory (a rollback of
+    the co-simulation's iterative or adaptive schemes): steps taken again
+    from a restored state give the same line history bit for bit."""
+    pav = Pavement(PavementParams(L=L, B=B, NM=24, NN=10, fast_kernel=False, strain=True,
+                                  strain_points=9, strain_x0=8.0, strain_x1=12.0,
+                                  strain_y=Y[0]))
+    force = np.array([2e4, 4e4, 2e4, 4e4])
+
+    def steps(count):
+        for n in range(count):
+            pav.predict(1e-3)
+            pav.accept(force * (1.0 + 0.1 * n), X + 0.01 * n, Y)
+    pav.start(force, X, Y)
+    steps(5)
+    saved = pav.get_state()
+    steps(5)
+    first = pav.strain_history()
+    pav.set_state(saved)
+    assert pav.strain_history().shape[1] == 6
+    steps(5)
+    np.testing.assert_array_equal(pav.strain_history(), first)
+    assert np.abs(pav.strain.line_memory).max() > 0
