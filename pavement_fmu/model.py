@@ -459,7 +459,7 @@ class Pavement:
         saved = {key: state.get_state(), "internal": internal.copy()}
         if self.tail is not None:
             saved["tail"] = self.tail.get_state()
-        if self.params.strain_points:
+        if self.strain is not None:
             # the line's history is not state: a restore cuts it back to here
             saved["strain_samples"] = self.strain.samples
             saved["strain_memory"] = self.strain.memory_state()

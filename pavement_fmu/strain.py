@@ -29,8 +29,11 @@ c_jm = a_m^2 sinc_jm S_jm (eps_x), sinc_jm S'_jm (eps_y), with the strip sums
 S_jm = (2/B) sum_n sin(b_n y) sin(b_n eta_j) sinc_jn / (D (a_m^2 + b_n^2)^2 + K)
 (b_n^2 inside for S') summed term by term to n = N (no closed form with the
 patch factor), one table per pair of an output track y and a tire j by one
-real FFT. Elastic at E1, without the asphalt's relaxation (the deflection
-tail's memory; left out, docs/MODEL.md section 11.2). For a point load
+real FFT, at E1. **Relaxation** (docs/MODEL.md section 11.2): with one
+asphalt share q for the tail's modes, the line's fixed points carry the
+memory sum_k r_k Z_k, dZ_k/dt = -lambda_k Z_k + eps_tail (exact for that q),
+and the tires the memory of their own load along their paths
+(StrainTail.path_memory, the deflection tail's kernel fit). For a point load
 (a = b = 0) the strain under the load is infinite and the reported value is
 that of the reach.
 """
@@ -38,7 +41,7 @@ import numpy as np
 
 from .model import _mode_sines
 from .patch import patch_factors
-from .tail import (BLOCK, _next_power_of_two, burgers_mode_memory, interpolate_table, round_track,
+from .tail import (BLOCK, SPEED_DIGITS, _next_power_of_two, burgers_mode_memory, interpolate_table, round_track,
                    truncated_strip_sums)
 
 #: the strain tail's double series runs to wavenumbers STRAIN_REACH k in both
@@ -47,9 +50,18 @@ from .tail import (BLOCK, _next_power_of_two, burgers_mode_memory, interpolate_t
 STRAIN_REACH = 40.0
 
 
+def filtered(state, rates, dt, start, end):
+    """Z after dt (s) of dZ/dt = -rates Z + u, u linear from ``start`` to
+    ``end`` over the step: exact (rates in 1/s, broadcast with Z)."""
+    decay = np.exp(-rates * dt)
+    held = (1.0 - decay) / rates
+    return decay * state + held * start + (dt - held) / (rates * dt) * (end - start)
+
+
 class StrainTail:
-    """The truncated modes' static strain at points of given tracks from the
-    four tire forces (elastic, instantaneous modulus).
+    """The truncated modes' quasi-static strain at points of given tracks from
+    the four tire forces: at the instantaneous modulus (curvature_sums), and
+    the asphalt's relaxation (``memory``, path_memory).
 
     Parameters
     ----------
@@ -71,7 +83,7 @@ class StrainTail:
         #: the compiled twin of interpolate_table (the pavement's, with the
         #: fused kernel), or None: numpy
         self.lookup_kernel = pavement.table_kernel
-        self._key = None
+        self.tables_key = None
         #: the asphalt's relaxation of the truncated modes (Burgers asphalt):
         #: rates lambda_k (1/s), residues r_k (1/s), shape (2,); None: elastic
         self.memory = None
@@ -117,6 +129,12 @@ class StrainTail:
                                  W.reshape(self.count_y, -1)).reshape(self.count_x, E, 4, 2)
         coefficient = S * sinc_x.T[:, None, :, None]
         coefficient[..., 0] *= (a ** 2)[:, None, None]
+        #: T's coefficients c_m (M, E, 4, 2) and their a -> 0 limit (E, 4, 2)
+        #: (eps_x's is 0), for the memory along the tires' paths
+        self.coefficients = coefficient
+        self.coefficient0 = truncated_strip_sums(self.D, self.K, self.NM, self.NN, np.zeros(1),
+                                                 b, W.reshape(self.count_y, -1))[0].reshape(E, 4, 2)
+        self.coefficient0[..., 0] = 0.0
         padded = np.zeros((self.size, E, 4, 2))
         padded[1:self.count_x + 1] = coefficient
         half = self.size // 2
@@ -132,9 +150,43 @@ class StrainTail:
         tracks = round_track(tracks, self.B)
         eta = round_track(eta, self.B)
         key = tracks.tobytes() + eta.tobytes()
-        if key != self._key:
+        if key != self.tables_key:
             self.tables = self._build(tracks, eta)
-            self._key = key
+            self.tables_key = key
+
+    def path_memory(self, speeds):
+        """(nu, amplitude), shape (2 rates, 2 components, 4 tires): the strain
+        memory under each tire, r_k A Y with dY/dt = -nu Y + F (1/s, m/m per N
+        s per m of zeta), at the tires' speeds (m/s) and the tracks of the
+        last ``ensure`` (the tires' tracks first among its output tracks).
+        The kernel along tire i's own path, K(tau) = T_ii(v tau) + c_0 / (2L)
+        (the image's constant away from the edges), is replaced by
+        A e^(-(nu - lambda) tau) with the same transform at lambda,
+        G = (1/(vL)) sum_m c_m kappa / (kappa^2 + a_m^2) + c_0 / (2 L lambda),
+        kappa = lambda / v: A = K(0) where that fits (G K(0) > 0 and
+        K(0) / G >= lambda, as the deflection tail), else the decay over the
+        plate's length scale, nu = lambda + v k, and A = G nu. Exact for a
+        steady load either way; the memory between tires is left out."""
+        rates = self.memory[0]
+        a2 = (np.arange(1, self.count_x + 1) * np.pi / self.L) ** 2
+        wavenumber = (self.K / self.D) ** 0.25
+        nu = np.empty((2, 2, 4))
+        amplitude = np.empty((2, 2, 4))
+        for i, v in enumerate(speeds):
+            c = self.coefficients[:, i, i, :]                                    # (M, 2)
+            c0 = self.coefficient0[i, i, :]
+            at_tire = c.sum(axis=0) / self.L + c0 / (2.0 * self.L)               # K(0), (2,)
+            for k, lam in enumerate(rates):
+                if v == 0.0:
+                    nu[k, :, i], amplitude[k, :, i] = lam, at_tire
+                    continue
+                kappa = lam / v
+                G = (kappa / (kappa ** 2 + a2)) @ c / (v * self.L) + c0 / (2.0 * self.L * lam)
+                fits = (G * at_tire > 0.0) & (at_tire >= lam * G)
+                safe = np.where(fits, G, 1.0)
+                nu[k, :, i] = np.where(fits, at_tire / safe, lam + v * wavenumber)
+                amplitude[k, :, i] = np.where(fits, at_tire, G * (lam + v * wavenumber))
+        return nu, amplitude
 
     def curvature_sums(self, track_index, x, xi, force):
         """sum_j F_j [T_j(x - xi_j) - T_j(x + xi_j)] for both components at
@@ -185,7 +237,7 @@ class StrainGauge:
         self.tail = StrainTail(pavement) if p.static_tail else None
         #: the line's memory of the truncated modes (docs/MODEL.md section
         #: 11.2): (rates, residues) of the strain tail, or None (elastic)
-        self.memory = None if self.tail is None or self.line_x.size == 0 else self.tail.memory
+        self.memory = None if self.tail is None else self.tail.memory
         self.pavement = pavement
         self.clear()
 
@@ -197,6 +249,12 @@ class StrainGauge:
         #: last sample (2, P), None before the first
         self.line_memory = np.zeros((2, 2, self.line_x.size))
         self.line_tail = None
+        #: Y, shape (2 rates, 2 components, 4 tires) (N s): the memory along
+        #: the tires' paths (StrainTail.path_memory); the force of the last
+        #: sample (N), None before the first
+        self.tire_memory = np.zeros((2, 2, 4))
+        self.tire_force = None
+        self._path_fit = (None, None)
 
     def _tail_tables(self, y):
         self.tail.ensure(np.append(np.asarray(y, dtype=float), self.line_y), y)
@@ -213,8 +271,33 @@ class StrainGauge:
         if self.tail is not None:
             self._tail_tables(y)
             tail = self.zeta * self.tail.curvature_sums(np.arange(4), x, x, force)
+            if self.memory is not None and self.tire_force is not None:
+                _, amplitude = self._path_coefficients()
+                tail = tail + self.zeta * np.einsum("k,kci,kci->ci", self.memory[1], amplitude,
+                                                    self.tire_memory)
             eps_x, eps_y = eps_x + tail[0], eps_y + tail[1]
         return eps_x, eps_y
+
+    def _path_coefficients(self):
+        """StrainTail.path_memory at the speeds the deflection tail was last
+        given (to its rounding) and the current tables; fitted again when
+        either changed."""
+        speeds = np.round(np.abs(self.pavement.tail.speed), SPEED_DIGITS)
+        key = speeds.tobytes() + self.tail.tables_key
+        if key != self._path_fit[0]:
+            self._path_fit = (key, self.tail.path_memory(speeds.tolist()))
+        return self._path_fit[1]
+
+    def _relax_tires(self, y, force, dt):
+        """Advance the tires' path memory over dt (s) with the force linear
+        from the last sample's to ``force`` (N): exact for that force (the
+        strains are outputs, recorded at the step's end)."""
+        force = np.asarray(force, dtype=float)
+        if self.tire_force is not None and dt > 0.0:
+            self._tail_tables(y)
+            nu, _ = self._path_coefficients()
+            self.tire_memory = filtered(self.tire_memory, nu, dt, self.tire_force, force)
+        self.tire_force = force.copy()
 
     def on_line(self, U, x, y, force):
         """(retained, tail) strains (eps_x, eps_y) (m/m), shape (2, P) each, at
@@ -233,18 +316,16 @@ class StrainGauge:
         linear from the last sample's to ``tail``: exact (the line's strains
         are outputs: the step's end is known when they are recorded)."""
         if self.line_tail is not None and dt > 0.0:
-            rates = self.memory[0][:, None, None]
-            decay = np.exp(-rates * dt)
-            held = (1.0 - decay) / rates
-            ramp = (dt - held) / (rates * dt)
-            self.line_memory = decay * self.line_memory + held * self.line_tail \
-                + ramp * (tail - self.line_tail)
+            self.line_memory = filtered(self.line_memory, self.memory[0][:, None, None], dt,
+                                        self.line_tail, tail)
         self.line_tail = tail
 
     def record(self, U, x, y, force, dt=0.0):
         """Append the line's strains at this instant, dt (s) after the last
         sample (0: the first), to the history: retained modes, the elastic
         tail and its relaxation, sum_k r_k Z_k."""
+        if self.memory is not None:
+            self._relax_tires(y, force, dt)
         if self.line_x.size == 0:
             return
         retained, tail = self.on_line(U, x, y, force)
@@ -255,8 +336,10 @@ class StrainGauge:
         self._samples.append(sample)
 
     def memory_state(self):
-        return {"line_memory": self.line_memory.copy(),
-                "line_tail": None if self.line_tail is None else self.line_tail.copy()}
+        def copy(value):
+            return None if value is None else value.copy()
+        return {"line_memory": self.line_memory.copy(), "line_tail": copy(self.line_tail),
+                "tire_memory": self.tire_memory.copy(), "tire_force": copy(self.tire_force)}
 
     def set_memory_state(self, state):
         self.line_memory = np.array(state["line_memory"], dtype=float).reshape(
@@ -264,6 +347,9 @@ class StrainGauge:
         tail = state["line_tail"]
         self.line_tail = None if tail is None else np.array(tail, dtype=float).reshape(
             2, self.line_x.size)
+        self.tire_memory = np.array(state["tire_memory"], dtype=float).reshape(2, 2, 4)
+        force = state["tire_force"]
+        self.tire_force = None if force is None else np.array(force, dtype=float).reshape(4)
 
     @property
     def samples(self):

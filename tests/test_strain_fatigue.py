@@ -191,13 +191,15 @@ def test_the_truck_patch_file_holds_the_documented_rule():
     np.testing.assert_allclose([p.patch_b1, p.patch_b2, p.patch_b3, p.patch_b4], b, atol=1e-4)
 
 
-def _truncated_creep_series(pav, force, xe, ye, t, reach=40.0):
+def _truncated_creep_series(pav, force, xe, ye, t, speed=0.0, reach=40.0):
     """Independent sum: the strain (eps_x, eps_y) (m/m) at points xe (m) of
     track ye at time t (s) after a constant patch load ``force`` (N) was put
-    on tire 1, from the modes the pavement does not retain, each creeping
-    with its own asphalt share q_mn (pavement_fmu.tail.burgers_mode_memory:
-    the quasi-static Burgers mode's compliance J(t) = 1 + sum_k r_k / lambda_k
-    (1 - e^(-lambda_k t))), Navier's series to a_m, b_n <= reach k."""
+    on tire 1 at X[0] and moved on at ``speed`` (m/s), from the modes the
+    pavement does not retain, each a quasi-static Burgers mode with its own
+    asphalt share q_mn (pavement_fmu.tail.burgers_mode_memory: compliance
+    1 + sum_k r_k / (s + lambda_k)): U_mn = F_mn / K_mn [sin(a x(t)) + sum_k
+    r_k Im(e^(i a x(t)) (1 - e^(-(lambda_k + i a v) t)) / (lambda_k + i a v))],
+    Navier's series to a_m, b_n <= reach k."""
     from pavement_fmu.tail import burgers_mode_memory
     s, p, burgers = pav.section, pav.params, pav.burgers
     D, K = s.bending_stiffness, p.K
@@ -207,13 +209,23 @@ def _truncated_creep_series(pav, force, xe, ye, t, reach=40.0):
     s4 = (a[:, None] ** 2 + b[None, :] ** 2) ** 2
     rates, residues = burgers_mode_memory(s.d_asphalt * s4 / (D * s4 + K), p.E1, burgers["A"],
                                           burgers["alpha"], burgers["B"], burgers["beta"])
-    G = (1.0 + (residues / rates * (1.0 - np.exp(-rates * t))).sum(axis=0)) / (D * s4 + K)
+    x = X[0] + speed * t
+    z = rates + 1j * a[:, None] * speed
+    creep = (residues * np.imag(np.exp(1j * a[:, None] * x) * -np.expm1(-z * t) / z)).sum(axis=0)
+    G = (np.sin(a * x)[:, None] + creep) / (D * s4 + K)
     G[:p.NM, :p.NN] = 0.0                                             # the retained modes
-    sx = np.sin(np.outer(a, xe)) * (np.sin(a * X[0]) * patch_factors(a, [PATCH_A])[0])[:, None]
+    sx = np.sin(np.outer(a, xe)) * patch_factors(a, [PATCH_A])[0][:, None]
     sy = np.sin(b * ye) * np.sin(b * Y[0]) * patch_factors(b, [PATCH_B])[0]
     zeta = p.h1 - s.z0
     scale = 4.0 * force / (L * B) * zeta
     return scale * np.array([(a[:, None] ** 2 * sx).T @ (G @ sy), sx.T @ (G @ (b ** 2 * sy))])
+
+
+def _patched_pavement(**kw):
+    patches = {f"patch_{side}{i}": v for i in (1, 2, 3, 4)
+               for side, v in (("a", PATCH_A), ("b", PATCH_B))}
+    return Pavement(PavementParams(L=L, B=B, NM=24, NN=10, beta5=0.0, beta6=0.0, beta7=0.0,
+                                   fast_kernel=False, strain=True, **patches, **kw))
 
 
 def test_line_strain_creeps_as_each_truncated_mode_under_a_standing_load():
@@ -224,13 +236,9 @@ def test_line_strain_creeps_as_each_truncated_mode_under_a_standing_load():
     0.37 % of the largest strain at t = 0 (the tail's table, elastic), 0.38-
     0.51 % later, and the creep itself (4-45 % of the elastic strain from
     0.02 to 2 s) to 0.69-0.82 % of its size; checked to 1 % and 2 %."""
-    patches = {f"patch_{side}{i}": v for i in (1, 2, 3, 4)
-               for side, v in (("a", PATCH_A), ("b", PATCH_B))}
     points = np.linspace(8.0, 12.0, 17)
-    pav = Pavement(PavementParams(L=L, B=B, NM=24, NN=10, beta5=0.0, beta6=0.0, beta7=0.0,
-                                  fast_kernel=False, strain=True, strain_points=points.size,
-                                  strain_x0=points[0], strain_x1=points[-1], strain_y=Y[0],
-                                  **patches))
+    pav = _patched_pavement(strain_points=points.size, strain_x0=points[0],
+                            strain_x1=points[-1], strain_y=Y[0])
     gauge, force, dt = pav.strain, np.array([1e4, 0.0, 0.0, 0.0]), 2e-3
     rest = np.zeros((24, 10))
     gauge.clear()
@@ -271,3 +279,29 @@ def test_a_restored_state_repeats_the_lines_strains_and_memory_bitwise():
     steps(5)
     np.testing.assert_array_equal(pav.strain_history(), first)
     assert np.abs(pav.strain.line_memory).max() > 0
+
+
+@pytest.mark.parametrize("speed", [0.0, 10.0])
+def test_tire_strain_creeps_as_each_truncated_mode_under_its_load(speed):
+    """The strain tail's memory under the tires (StrainTail.path_memory): tire
+    1's patch load put on at t = 0 and standing or moving at 10 m/s, the
+    retained modes at rest; the strain at the patch centre against the
+    truncated modes' exact per-mode creep (each its own q; an independent
+    sum). Measured at 0.1, 0.3, 0.5 s: within 0.22 % (standing) and 0.30 %
+    (moving) of the largest strain; checked to 1 %. Without the memory the moving
+    load's eps_y would be 5 % low (the check that it matters)."""
+    pav = _patched_pavement()
+    gauge, force, dt = pav.strain, np.array([1e4, 0.0, 0.0, 0.0]), 1e-3
+    rest = np.zeros((24, 10))
+    pav.tail.memory(X, Y, np.full(4, speed))            # the speeds the tails are given
+    gauge.clear()
+    gauge.record(rest, X, Y, force)
+    elastic = np.array(gauge.at_tires(rest, X, Y, force))[:, 0]
+    for n in range(1, 501):                              # to 5 m from the edge
+        x = X + speed * n * dt
+        gauge.record(rest, x, Y, force, dt)
+        if n in (100, 300, 500):
+            model = np.array(gauge.at_tires(rest, x, Y, force))[:, 0]
+            exact = _truncated_creep_series(pav, force[0], x[:1], Y[0], n * dt, speed)[:, 0]
+            assert np.abs(model - exact).max() < 1e-2 * np.abs(exact).max(), n
+    assert abs(exact[1] / elastic[1] - 1) > 0.03
