@@ -177,5 +177,7 @@ def test_co_simulation_reports_the_references_fatigue_and_where_it_is(fmu_dir):
     assert ref["damage_per_pass"] > 0
     assert summary["damage_per_pass"] == pytest.approx(ref["damage_per_pass"], rel=1e-6)
     assert summary["line_max_strain_ue"] == pytest.approx(ref["line_max_strain_ue"], rel=1e-6)
+    # the tires' strains (Pavement.fmu's eps outputs, with the tail's memory)
+    assert summary["max_strain_ue"] == pytest.approx(ref["max_strain_ue"], rel=1e-6)
     assert summary["damage_x_m"] == ref["damage_x_m"]
     assert summary["damage_x_m"] in np.linspace(282, 286, 9)
