@@ -432,17 +432,25 @@ def cmd_sweep(args):
 
 
 def cmd_paper(args):
-    """``vrcosim paper``: exit 0 when every run succeeded, 1 otherwise."""
-    from .study.report import paper
+    """``vrcosim paper``: exit 0 when every run succeeded or failed where the
+    report documents that the model leaves its range (fig. 3's beta2 above
+    150 1/m), 1 when any other run failed."""
+    from .study.report import FIGURES, paper
     summary = paper(out_dir=args.out, quick=args.quick, jobs=args.jobs, scheduler=args.scheduler)
     for item in summary["conclusions"]:
         print(f"{item['verdict']:>14s}  {item['conclusion']}")
     print(f"wrote {summary['html']} and {summary['markdown']} "
           f"({summary['runs']} runs, wall {summary['wall_s']:.0f} s)")
-    if summary["failed"]:
-        print(f"vrcosim: error: {summary['failed']} of {summary['runs']} runs failed "
-              f"(see the report)", file=sys.stderr)
+    expected = summary["expected_failures"]
+    if summary["failed"] > expected:
+        print(f"vrcosim: error: {summary['failed'] - expected} of {summary['runs']} runs "
+              f"failed unexpectedly (see the report)", file=sys.stderr)
         return 1
+    if expected:
+        ranges = ", ".join(f"fig. {f.fig}: {f.param} above {f.diverges_above:g} {f.unit}"
+                           for f in FIGURES if f.diverges_above is not None)
+        print(f"vrcosim: {expected} runs failed where the report documents that the model "
+              f"leaves its range ({ranges})", file=sys.stderr)
     return 0
 
 

@@ -209,3 +209,35 @@ def test_paper_ranges_start_above_zero_for_moduli_and_stay_inside_beta4s_range()
         assert values[0] > 0 and values[-1] == figures[param].stop
     assert max(figures["beta4"].values(report.FULL_POINTS)) < 1.0
     assert figures["beta1"].values(report.FULL_POINTS) == [10.0 * k for k in range(11)]
+
+
+def _failed_row(value, error):
+    return dict(value=value, MA1=math.nan, MZr=math.nan, wall_s=0.1, status="failed",
+                error=error)
+
+
+def test_only_failures_the_figures_document_are_expected():
+    """fig. 3 documents that beta2 above 150 1/m leaves the model's range: a
+    simulation failure there is expected; below it, of another kind, or in
+    a figure that documents nothing, it is not."""
+    figures = {fig.param: fig for fig in report.FIGURES}
+    rows = _rows([100.0], [0.5], [0.02]) + [
+        _failed_row(200.0, "SimulationError: the coupled start did not converge"),
+        _failed_row(120.0, "SimulationError: diverged"),
+        _failed_row(400.0, "MemoryError: out of memory")]
+    assert [r["value"] for r in report.expected_failures(figures["beta2"], rows)] == [200.0]
+    assert report.expected_failures(figures["beta1"], rows) == []
+
+
+@pytest.mark.parametrize("failed,expected,status", [(0, 0, 0), (10, 10, 0), (11, 10, 1)])
+def test_paper_exit_status_counts_only_unexpected_failures(monkeypatch, capsys, failed,
+                                                           expected, status):
+    summary = dict(conclusions=[], html="index.html", markdown="report.md", runs=128,
+                   wall_s=1.0, failed=failed, expected_failures=expected)
+    monkeypatch.setattr(report, "paper", lambda **kw: summary)
+    assert cli.main(["paper", "--out", "unused"]) == status
+    err = capsys.readouterr().err
+    if status:
+        assert "1 of 128 runs failed unexpectedly" in err
+    elif expected:
+        assert "10 runs failed where the report documents" in err and "beta2 above 150" in err

@@ -53,6 +53,9 @@ class PaperFigure:
     ``first``/``last`` replace the paper's end points where the model cannot
     take them (a zero modulus or viscosity; beta4 = 1), ``extra`` adds values
     (SI) where the paper's grid is too coarse for the model; ``why`` says why.
+    ``diverges_above`` (SI): where ``why`` documents that the model leaves
+    its range; a run above it that fails as a simulation (SimulationError)
+    is an expected failure (:func:`expected_failures`), not an error.
     ``scale`` and ``unit`` are for display (1e-6, 'MPa': Pa shown as MPa).
     """
     fig: str
@@ -68,6 +71,7 @@ class PaperFigure:
     why: str = ""
     scale: float = 1.0
     unit: str = ""
+    diverges_above: float = None
 
     def values(self, points):
         """The swept values (SI): the paper's 0..stop in ``points`` even steps."""
@@ -90,7 +94,7 @@ FIGURES = (
                     "ds = -1/(2 beta2) and falls beyond it; the suspension travels about "
                     "+-3 mm at A_r = 3.4 mm, so above about 150 1/m the spring gives way and "
                     "the run diverges; extra points at 25, 50, 100 1/m show the trend where "
-                    "the model runs", unit="1/m"),
+                    "the model runs", unit="1/m", diverges_above=150.0),
     PaperFigure("4", "fig04_beta3", "beta3", 2000.0, (0.5004, 0.5004), (0.0186, 0.0186),
                 "very small effect", unit="1/m^2"),
     PaperFigure("5", "fig05_beta4", "beta4", 1.0, (0.4, 0.8), (0.0184, 0.019),
@@ -489,6 +493,15 @@ def render_html(blocks):
 
 
 # -- the study -------------------------------------------------------------------------
+def expected_failures(fig, rows):
+    """The failed rows of figure ``fig``'s sweep that its documentation
+    expects: above ``fig.diverges_above``, failed as a simulation."""
+    if fig.diverges_above is None:
+        return []
+    return [row for row in failed(rows) if row["value"] > fig.diverges_above
+            and row["error"].startswith("SimulationError")]
+
+
 def _stable_overrides(base, fig, values, overrides):
     """Lower dt for a sweep whose values would make the highest plate mode
     unstable at the base step (a stiffer asphalt raises it); the same dt for
@@ -531,7 +544,8 @@ def paper(out_dir="report", quick=False, jobs=None, scheduler=None):
     Returns
     -------
     dict
-        html, markdown (paths), quick, wall_s (s), runs, failed, baseline,
+        html, markdown (paths), quick, wall_s (s), runs, failed,
+        expected_failures (of ``failed``, those the figures document), baseline,
         stats ({param: spread and trend}), conclusions (list of dicts with
         conclusion, verdict, evidence, reason).
     """
@@ -550,6 +564,7 @@ def paper(out_dir="report", quick=False, jobs=None, scheduler=None):
                  out_dir=out / "baseline", scheduler=scheduler)
     baseline = dict(viscoelastic=rows[0], elastic=rows[1])
     runs, bad = len(rows), len(failed(rows))
+    expected = 0                            # failures the figures document (fig. 3)
 
     log(f"strain and fatigue damage, dynamic and static loads -> {out / 'damage'}")
     (out / "damage").mkdir(exist_ok=True)
@@ -569,6 +584,7 @@ def paper(out_dir="report", quick=False, jobs=None, scheduler=None):
         stats[fig.param] = sweep_stats(rows)
         figures.append((fig, rows, stats[fig.param], note))
         runs, bad = runs + len(rows), bad + len(failed(rows))
+        expected += len(expected_failures(fig, rows))
 
     conclusions = assess(stats, baseline)
     if quick:
@@ -593,7 +609,7 @@ def paper(out_dir="report", quick=False, jobs=None, scheduler=None):
     (out / "report.md").write_text(render_markdown(blocks))
     (out / "index.html").write_text(render_html(blocks))
     return dict(html=str(out / "index.html"), markdown=str(out / "report.md"), quick=quick,
-                wall_s=wall, runs=runs, failed=bad,
+                wall_s=wall, runs=runs, failed=bad, expected_failures=expected,
                 baseline={k: dict(MA1=v["MA1"], MZr=v["MZr"], status=v["status"])
                           for k, v in baseline.items()},
                 stats=stats, conclusions=conclusions,
