@@ -41,8 +41,8 @@ import numpy as np
 
 from .model import _mode_sines
 from .patch import patch_factors
-from .tail import (BLOCK, SPEED_DIGITS, _next_power_of_two, burgers_mode_memory, interpolate_table, round_track,
-                   truncated_strip_sums)
+from .tail import (BLOCK, SPEED_DIGITS, _next_power_of_two, burgers_mode_memory,
+                   interpolate_table, round_track, truncated_strip_sums)
 
 #: the strain tail's double series runs to wavenumbers STRAIN_REACH k in both
 #: directions, k = (K/D)^(1/4); measured in docs/MODEL.md section 11.3 (the
