@@ -256,7 +256,8 @@ class StaticTail:
         padded = np.zeros(self.size)
         M = self.count
         rest = coincident_rest(self.D, self.L, M)
-        patched = [k for k, (a, b) in enumerate(pairs) if a[1:] != (0.0, 0.0) or b[1:] != (0.0, 0.0)]
+        point = (0.0, 0.0)                                   # (patch a, patch b) of a point load
+        patched = [k for k, (a, b) in enumerate(pairs) if a[1:] != point or b[1:] != point]
         if patched:
             patch_S, patch_S0 = self._patch_strips([pairs[k] for k in patched])
         for k, (a, b) in enumerate(pairs):
