@@ -111,7 +111,7 @@ def _report(args, summary, label):
         print(json.dumps(summary))
 
 
-def _recorded_run(out, run, fallback):
+def _recorded_run(out, run, fallback, vehicles=1):
     """``run(sink)`` -> (rows, summary) with its rows streamed to ``out`` (a
     path, or None).
 
@@ -120,11 +120,12 @@ def _recorded_run(out, run, fallback):
     final name (without ``--out``, a failed or interrupted run's rows go to
     ``fallback``), and the exception is re-raised with one line saying
     where they are. A write failure is reported beside the run's outcome,
-    never instead of it. Returns (summary, write failure or None).
+    never instead of it. ``vehicles``: the run's vehicles (its columns,
+    master.results.result_columns). Returns (summary, write failure or None).
     """
     from . import interrupts
-    from .results import CsvStream
-    sink = CsvStream(out) if out else None
+    from .results import CsvStream, result_columns
+    sink = CsvStream(out, result_columns(vehicles)) if out else None
     try:
         _, summary = run(sink)
         with interrupts.deferred():         # a signal now must not cut the rename short
@@ -157,7 +158,7 @@ def _keep_rows(exc, sink, fallback):
         if rows is None or not len(rows):
             return None
         try:
-            sink = CsvStream(fallback)
+            sink = CsvStream(fallback, rows.dtype.names)
         except ConfigError as error:
             return len(rows), float(rows["time"][-1]), None, str(error)
         sink.write(rows.view((float, len(rows.dtype.names))).reshape(len(rows), -1))
@@ -183,7 +184,7 @@ def cmd_reference(args):
     config = _config(args)
     summary, write_failure = _recorded_run(
         args.out, lambda sink: run_reference(config, sink=sink, progress=_progress(config, "reference")),
-        "reference-partial.csv")
+        "reference-partial.csv", len(config.vehicles))
     _report(args, summary, "reference")
     return _report_unwritten_rows(write_failure) if write_failure else 0
 
@@ -222,7 +223,7 @@ def cmd_run(args):
                                      fmu_dir=args.fmu_dir, sink=sink,
                                      progress=_progress(config, "co-simulation"),
                                      **_adaptive_options(args), **_cosim_options(args)),
-        "cosim-partial.csv")
+        "cosim-partial.csv", len(config.vehicles))
     if summary["adaptive"] is None:
         how = f"H = {summary['step']:g} s"
     else:
@@ -258,7 +259,7 @@ def cmd_compare(args):
     ref, failure = _recorded_run(
         paths.get("reference"),
         lambda sink: run_reference(config, sink=sink, progress=_progress(config, "reference")),
-        "reference-partial.csv")
+        "reference-partial.csv", len(config.vehicles))
     if failure:
         return _report_unwritten_rows(failure)
     cos, failure = _recorded_run(
@@ -266,7 +267,7 @@ def cmd_compare(args):
         lambda sink: run_cosim(config, args.algorithm, args.step, args.extrapolation,
                                fmu_dir=args.fmu_dir, sink=sink,
                                progress=_progress(config, "co-simulation")),
-        "cosim-partial.csv")
+        "cosim-partial.csv", len(config.vehicles))
     if failure:
         return _report_unwritten_rows(failure)
     print(f"{'':24s} {'MA1 (m/s^2)':>12s} {'MZr (mm)':>12s} {'wall (s)':>9s}")

@@ -2,6 +2,12 @@
 
 One flat name space: every parameter name is unique across the sections
 [vehicle], [pavement] and [simulation], so ``--set E1=3e9`` needs no section.
+
+Several vehicles on one pavement (a convoy): a ``[[vehicle]]`` array of
+tables instead of the ``[vehicle]`` table, one entry per vehicle, each
+overriding the paper's truck (and the [vehicle] values of the files read
+before it); a ``--set`` of a vehicle parameter then sets it for every
+vehicle.
 """
 import dataclasses
 import tomllib
@@ -102,12 +108,13 @@ def traverse(vehicle, simulation):
 
 def check_traverse(config):
     """Raise ParameterError when a measured profile (road = 2) does not
-    cover the vehicle's traverse (:func:`traverse`)."""
+    cover the vehicles' traverse (:func:`traverse`)."""
     pavement = config.pavement
     if pavement.road != FILE:
         return
     x, _ = read_profile(pavement.road_file, pavement.road_file_max_spacing)
-    first, last = traverse(config.vehicle, config.simulation)
+    ends = [traverse(vehicle, config.simulation) for vehicle in config.vehicles]
+    first, last = min(e[0] for e in ends), max(e[1] for e in ends)
     if first < x[0] or last > x[-1]:
         raise ParameterError(
             f"parameter road_file={pavement.road_file!r}: the profile covers x = {x[0]:.6g} "
@@ -115,20 +122,89 @@ def check_traverse(config):
             "preroll to x0 + l1 + v duration)")
 
 
+def footprint(vehicle, t):
+    """(x, y) ranges (m) of the vehicle's tires at t (s): ((rear, front), (right
+    edge, left edge)), x0 - l2 + v t to x0 + l1 + v t and y0 -+ the wider
+    half track."""
+    half = max(vehicle.df, vehicle.dr)
+    return ((vehicle.x0 - vehicle.l2 + vehicle.v * t, vehicle.x0 + vehicle.l1 + vehicle.v * t),
+            (vehicle.y0 - half, vehicle.y0 + half))
+
+
+def check_convoy(vehicles, pavement, simulation):
+    """Raise ParameterError when a vehicle of a convoy has a tire off the
+    plate at the start or the end of the run, or two vehicles' footprints
+    (:func:`footprint`) overlap at some time of the run (the gaps between
+    them are linear in t, so the closest approach is at an end of the run
+    or where the two gaps are equal), or strain is asked for."""
+    duration = simulation.duration
+    for k, vehicle in enumerate(vehicles, 1):
+        for t in (0.0, duration):
+            (rear, front), (right, left) = footprint(vehicle, t)
+            if rear < 0 or front > pavement.L or right < 0 or left > pavement.B:
+                raise ParameterError(
+                    f"vehicle {k} is off the plate at t = {t:g} s: its tires span x = "
+                    f"{rear:.6g} to {front:.6g} m, y = {right:.6g} to {left:.6g} m, the plate "
+                    f"[0, {pavement.L:g}] x [0, {pavement.B:g}] m")
+    for i, a in enumerate(vehicles):
+        for j in range(i + 1, len(vehicles)):
+            b = vehicles[j]
+            (_, (ra, la)), (_, (rb, lb)) = footprint(a, 0.0), footprint(b, 0.0)
+            if la <= rb or lb <= ra:
+                continue                          # side by side in two lanes
+            # gap_ab(t) = front of b - rear of a, gap_ba likewise: overlap
+            # while both are positive
+            (a0, a1), (b0, b1) = footprint(a, 0.0)[0], footprint(b, 0.0)[0]
+            times = [0.0, duration]
+            if a.v != b.v:
+                # gap_ab = (b1 - a0) + (b.v - a.v) t equals gap_ba = (a1 - b0) + (a.v - b.v) t
+                meet = ((a1 - b0) - (b1 - a0)) / (2.0 * (b.v - a.v))
+                if 0.0 < meet < duration:
+                    times.append(meet)
+            for t in times:
+                dv = (b.v - a.v) * t
+                if min(b1 - a0 + dv, a1 - b0 - dv) > 0.0:
+                    raise ParameterError(f"vehicles {i + 1} and {j + 1} overlap at t = {t:.6g} s "
+                                         "(their tires' rectangles on the plate meet)")
+    if pavement.strain:
+        raise ParameterError("strain = true is for one vehicle only (the strain gauge is "
+                             "not yet made for several)")
+
+
+#: the key of read_toml's values that holds a [[vehicle]] array (a list of
+#: {name: value}, one per vehicle)
+VEHICLE_LIST = "[[vehicle]]"
+
+
 @dataclass(frozen=True)
 class Config:
+    """The parameters of a run. ``vehicle`` is the vehicle, the first one of a
+    convoy; ``convoy`` holds every vehicle of a configuration with a
+    [[vehicle]] array (empty for the [vehicle] table); ``vehicles`` is
+    the vehicles of either."""
     vehicle: VehicleParams
     pavement: PavementParams
     simulation: SimulationParams
+    convoy: tuple = ()
 
     def __post_init__(self):
+        if self.convoy:
+            check_convoy(self.convoy, self.pavement, self.simulation)
         check_traverse(self)
 
+    @property
+    def vehicles(self):
+        """The VehicleParams of every vehicle (one for the [vehicle] table)."""
+        return self.convoy or (self.vehicle,)
+
     def flat(self):
-        """{name: value} of every parameter."""
+        """{name: value} of every parameter (a convoy's vehicles under
+        VEHICLE_LIST, each a {name: value})."""
         out = {}
         for section in SECTIONS:
             out.update(dataclasses.asdict(getattr(self, section)))
+        if self.convoy:
+            out[VEHICLE_LIST] = [dataclasses.asdict(v) for v in self.convoy]
         return out
 
     def replace(self, **overrides):
@@ -145,6 +221,10 @@ def read_toml(path):
     except FileNotFoundError:
         raise ConfigError(f"configuration file {str(path)!r} not found") from None
     except tomllib.TOMLDecodeError as exc:
+        if _both_vehicle_forms(path):
+            raise ConfigError(f"{path.name}: a [[vehicle]] array and a [vehicle] table "
+                              "together: use one (each [[vehicle]] entry is a whole "
+                              "vehicle)") from None
         raise ConfigError(f"configuration file {str(path)!r} is not valid TOML: {exc}") from None
     except UnicodeDecodeError as exc:
         # tomllib decodes the whole file before parsing: a binary file ends here
@@ -154,6 +234,11 @@ def read_toml(path):
         raise ConfigError(f"configuration file {str(path)!r} cannot be read: "
                           f"{exc.strerror or exc}") from None
     values = {}
+    if isinstance(data.get("vehicle"), list):
+        values[VEHICLE_LIST] = [_section_values(path, "vehicle", entry, f"[[vehicle]] {k}")
+                                for k, entry in enumerate(data.pop("vehicle"), 1)]
+        if not values[VEHICLE_LIST]:
+            raise ConfigError(f"{path.name}: [[vehicle]] has no entries")
     for section, table in data.items():
         if section in SECTION_OF and section not in SECTIONS:
             raise ConfigError(f"{path.name}: parameter {section!r} must be in the section "
@@ -161,17 +246,30 @@ def read_toml(path):
         if section not in SECTIONS:
             raise ConfigError(f"{path.name}: unknown section [{section}] (known: "
                               f"{', '.join(SECTIONS)})")
-        if not isinstance(table, dict):
-            raise ConfigError(f"{path.name}: [{section}] must be a table of parameters, "
-                              f"not {table!r}")
-        for name, value in table.items():
-            if SECTION_OF.get(name) != section:
-                where = f" (it belongs in [{SECTION_OF[name]}])" if name in SECTION_OF else ""
-                raise ConfigError(f"{path.name}: unknown parameter {name!r} in [{section}]{where}")
-            if isinstance(value, (dict, list)):
-                raise ConfigError(f"{path.name}: parameter {name!r} must be a single value")
-            values[name] = value
+        values.update(_section_values(path, section, table, f"[{section}]"))
     return values
+
+
+def _both_vehicle_forms(path):
+    """True when the file's lines open both a [vehicle] table and a
+    [[vehicle]] array (which TOML refuses as a redefinition)."""
+    lines = {line.split("#")[0].replace(" ", "") for line in
+             path.read_text(errors="replace").splitlines()}
+    return "[vehicle]" in lines and "[[vehicle]]" in lines
+
+
+def _section_values(path, section, table, label):
+    """{name: value} of one table of a TOML file, its names checked against
+    ``section``; ``label`` names it in messages ([vehicle], [[vehicle]] 2)."""
+    if not isinstance(table, dict):
+        raise ConfigError(f"{path.name}: {label} must be a table of parameters, not {table!r}")
+    for name, value in table.items():
+        if SECTION_OF.get(name) != section:
+            where = f" (it belongs in [{SECTION_OF[name]}])" if name in SECTION_OF else ""
+            raise ConfigError(f"{path.name}: unknown parameter {name!r} in {label}{where}")
+        if isinstance(value, (dict, list)):
+            raise ConfigError(f"{path.name}: parameter {name!r} must be a single value")
+    return dict(table)
 
 
 def parse_overrides(pairs):
@@ -189,8 +287,11 @@ def parse_overrides(pairs):
 
 
 def config_from_values(base, overrides=None):
-    """Build a validated Config from flat {name: value} maps (later wins)."""
+    """Build a validated Config from flat {name: value} maps (later wins).
+    ``base`` may hold a convoy under VEHICLE_LIST: each vehicle is the
+    [vehicle] values, then its entry's, then the overrides'."""
     values = dict(base)
+    entries = values.pop(VEHICLE_LIST, None)
     for name, value in (overrides or {}).items():
         if name not in SECTION_OF:
             raise ParameterError(f"unknown parameter {name!r}")
@@ -199,7 +300,17 @@ def config_from_values(base, overrides=None):
     for name, value in values.items():
         # each dataclass checks and coerces its own fields on construction
         grouped[SECTION_OF[name]][name] = value
-    return Config(**{section: build(SECTIONS[section], grouped[section]) for section in SECTIONS})
+    sections = {section: build(SECTIONS[section], grouped[section]) for section in SECTIONS}
+    if entries is None:
+        return Config(**sections)
+    overridden = {n: v for n, v in (overrides or {}).items() if SECTION_OF[n] == "vehicle"}
+    convoy = []
+    for k, entry in enumerate(entries, 1):
+        try:
+            convoy.append(build(VehicleParams, {**grouped["vehicle"], **entry, **overridden}))
+        except ParameterError as exc:
+            raise ParameterError(f"vehicle {k}: {exc}") from None
+    return Config(**dict(sections, vehicle=convoy[0]), convoy=tuple(convoy))
 
 
 def load_config(path=None, overrides=None):
@@ -209,7 +320,11 @@ def load_config(path=None, overrides=None):
     """
     values = read_toml(PAPER_CONFIG)
     if path is not None:
-        values.update(_files_from(read_toml(path), Path(path).parent))
+        user = read_toml(path)
+        if VEHICLE_LIST in user and any(SECTION_OF.get(n) == "vehicle" for n in user):
+            raise ConfigError(f"{Path(path).name}: a [[vehicle]] array and a [vehicle] table "
+                              "together: use one (each [[vehicle]] entry is a whole vehicle)")
+        values.update(_files_from(user, Path(path).parent))
     if not isinstance(overrides, dict):
         overrides = parse_overrides(overrides)
     return config_from_values(values, _files_from(overrides, Path.cwd()))

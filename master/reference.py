@@ -18,9 +18,10 @@ from vehicle_fmu import Vehicle
 from pavement_fmu import Pavement
 from . import interrupts
 from .config import step_count, with_strain_line
+from .convoy import Convoy
 from .coupling import YieldingTires, consistent_start
 from pavement_fmu.fatigue import damage_along_line
-from .results import Recorder, fatigue_summary, recorded_run, run_summary
+from .results import Recorder, convoy_summary, fatigue_summary, recorded_run
 
 
 def preroll_vehicle(vehicle, road, duration, dt):
@@ -50,15 +51,21 @@ class ReferenceSolver:
     config : master.config.Config
 
     Attributes: ``vehicle``, ``pavement``, ``t`` (s), ``n`` (steps taken).
+    ``vehicle`` is a vehicle_fmu.Vehicle, or for several vehicles a
+    master.convoy.Convoy of them (4 tires each, in the configuration's
+    order), ``vehicles`` the Vehicle models.
     """
 
     def __init__(self, config):
         self.config = config
         self.dt = config.simulation.dt
-        self.vehicle = Vehicle(config.vehicle)
-        self.pavement = Pavement(config.pavement)
+        self._convoy = len(config.vehicles) > 1
+        self.vehicle = Convoy(config.vehicles) if self._convoy else Vehicle(config.vehicle)
+        self.vehicles = self.vehicle.members if self._convoy else [self.vehicle]
+        self.pavement = Pavement(config.pavement, tires=4 * len(self.vehicles))
         check_stable_step(self.pavement, self.dt)
-        check_stable_step(self.vehicle, self.dt)
+        for vehicle in self.vehicles:
+            check_stable_step(vehicle, self.dt)
         #: the tire forces on the surface that yields to them (static tail)
         self.tires = YieldingTires(self.vehicle)
         self.n = 0
@@ -78,18 +85,22 @@ class ReferenceSolver:
         veh, pav = self.vehicle, self.pavement
         x, y, vx = veh.contact_positions(0.0)
         self._positions = (x, y)
-        z = v = None
+        # each vehicle prerolled alone on the rigid road
+        states = [(None, None)] * len(self.vehicles)
         if self.config.simulation.preroll > 0:
-            z, v = preroll_vehicle(veh, pav.road, self.config.simulation.preroll, self.dt)
+            states = [preroll_vehicle(v, pav.road, self.config.simulation.preroll, self.dt)
+                      for v in self.vehicles]
 
         def vehicle_forces(zc, vzc):
             self.zc = zc
-            self.force = veh.output_forces(veh.start(zc, vzc, z, v))
+            started = (veh.start(zc, vzc, states) if self._convoy
+                       else veh.start(zc, vzc, *states[0]))
+            self.force = veh.output_forces(started)
             return self.force
 
         def pavement_surface(force):
             if force is None:
-                self.w = np.zeros(4)
+                self.w = np.zeros(pav.tire_count)
                 return pav.road.rigid_surface(x, vx)
             pav.start(force, x, y)
             zc, vzc, self.w = pav.contact(x, y, vx, force)
@@ -114,14 +125,22 @@ class ReferenceSolver:
             self.zc, self.w = surface, self.w + (self.zc - surface)
         self.force = veh.output_forces(veh.accept(self.zc, vzc, dynamic))
         pav.accept(self.force, x, y)
-        if not (np.isfinite(self.force).all() and np.isfinite(veh.state.a).all()):
+        if not (np.isfinite(self.force).all() and self._vehicles_finite()):
             raise SimulationError(f"reference solver diverged at t = {self.t:.6g} s", self.t)
 
+    def _vehicles_finite(self):
+        veh = self.vehicle
+        return veh.is_finite() if self._convoy else np.isfinite(veh.state.a).all()
+
     def record(self, recorder):
-        z = self.vehicle.state.z
+        veh = self.vehicle
         x, y = self._positions
         strain = self.pavement.strain_outputs(x, y, self.force)
-        recorder.append_row([self.t, *z, self.vehicle.body_acceleration(), *self.force,
+        if self._convoy:
+            recorder.append_row([self.t, *veh.outputs(), *self.force, *self.w, *self.zc,
+                                 *strain])
+            return
+        recorder.append_row([self.t, *veh.state.z, veh.body_acceleration(), *self.force,
                              *self.w, *self.zc, *strain])
 
 
@@ -143,7 +162,8 @@ def run_reference(config, recorder=None, sink=None, progress=None, profile=False
     steps = step_count(sim.duration, sim.dt)
     wall0 = _time.perf_counter()
     solver = ReferenceSolver(config)
-    recorder = recorder if recorder is not None else Recorder(steps + 1, sink, progress)
+    recorder = (recorder if recorder is not None
+                else Recorder(steps + 1, sink, progress, vehicles=len(config.vehicles)))
     with recorded_run(recorder, progress):
         solver.record(recorder)
         for _ in range(steps):
@@ -153,7 +173,8 @@ def run_reference(config, recorder=None, sink=None, progress=None, profile=False
     wall = _time.perf_counter() - wall0
     rows = recorder.rows()
     line_x, damage, fatigue = line_damage(solver.pavement)
-    summary = dict(run_summary(rows, config, solver.vehicle.static_wheel_load, fatigue),
+    summary = dict(convoy_summary(rows, config, [v.static_wheel_load for v in solver.vehicles],
+                                  fatigue),
                    wall_s=wall,
                    steps=steps,
                    modes=solver.pavement.mode_count, dt=sim.dt, duration=sim.duration)

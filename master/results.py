@@ -3,6 +3,7 @@ two responses, and CSV output. Shared by the reference solver and the
 co-simulation observer, so both write the same columns.
 """
 import contextlib
+import dataclasses
 import fcntl
 import os
 import time as _time
@@ -14,11 +15,32 @@ from vrcommon.errors import ConfigError, SimulationError
 from . import interrupts
 
 TIRES = range(1, 5)
-#: recorded columns, in order; units in COLUMN_UNITS
-COLUMNS = (["time", "zb", "theta", "phi"] + [f"zt{i}" for i in TIRES] + ["ab"]
-           + [f"Ft{i}" for i in TIRES] + [f"w{i}" for i in TIRES] + [f"zc{i}" for i in TIRES]
-           + [f"epsx{i}" for i in TIRES] + [f"epsy{i}" for i in TIRES]
-           + [f"eps{i}" for i in TIRES])
+#: a vehicle's own columns (its coordinates and body acceleration), in order
+VEHICLE_COLUMNS = ["zb", "theta", "phi"] + [f"zt{i}" for i in TIRES] + ["ab"]
+
+
+def vehicle_columns(vehicle=None):
+    """Vehicle ``vehicle``'s columns (1-based): zb_2, ..., ab_2; without an
+    index (one vehicle) the names alone: zb, ..., ab."""
+    return [name if vehicle is None else f"{name}_{vehicle}" for name in VEHICLE_COLUMNS]
+
+
+def result_columns(vehicles=1):
+    """The recorded columns of a run with ``vehicles`` vehicles, in order: time,
+    each vehicle's columns (with its index when there are several), then
+    per tire of the pavement (4 per vehicle, numbered as Pavement.fmu's
+    ports: tire 4 (k - 1) + i is tire i of vehicle k) Ft, w, zc and the
+    strains."""
+    tires = range(1, 4 * vehicles + 1)
+    own = (vehicle_columns() if vehicles == 1
+           else [c for k in range(1, vehicles + 1) for c in vehicle_columns(k)])
+    return (["time"] + own + [f"Ft{i}" for i in tires] + [f"w{i}" for i in tires]
+            + [f"zc{i}" for i in tires] + [f"epsx{i}" for i in tires]
+            + [f"epsy{i}" for i in tires] + [f"eps{i}" for i in tires])
+
+
+#: recorded columns of one vehicle, in order; units in COLUMN_UNITS
+COLUMNS = result_columns()
 #: the strain columns (microstrain, tension positive) at depth strain_depth under
 #: the tires: longitudinal epsx, transverse epsy and eps = the larger of the two
 STRAIN_COLUMNS = tuple(c for c in COLUMNS if c.startswith("eps"))
@@ -27,6 +49,11 @@ COLUMN_UNITS = dict(time="s", zb="m", theta="rad", phi="rad", ab="m/s2",
                     **{f"w{i}": "m" for i in TIRES}, **{f"zc{i}": "m" for i in TIRES},
                     **{c: "1e-6" for c in STRAIN_COLUMNS})
 DTYPE = np.dtype([(name, float) for name in COLUMNS])
+
+
+def result_dtype(vehicles=1):
+    """The structured dtype of :func:`result_columns`."""
+    return DTYPE if vehicles == 1 else np.dtype([(n, float) for n in result_columns(vehicles)])
 
 
 class Recorder:
@@ -38,11 +65,11 @@ class Recorder:
     of every row.
     """
 
-    def __init__(self, capacity, sink=None, progress=None):
-        self.data = np.zeros(capacity, dtype=DTYPE)
+    def __init__(self, capacity, sink=None, progress=None, vehicles=1):
+        self.data = np.zeros(capacity, dtype=result_dtype(vehicles))
         self.progress = progress
-        #: the same memory as a (capacity, len(COLUMNS)) float table
-        self._table = self.data.view(float).reshape(capacity, len(COLUMNS))
+        #: the same memory as a (capacity, columns) float table
+        self._table = self.data.view(float).reshape(capacity, len(self.data.dtype.names))
         self.count = 0
         self.sink = sink
         self._drained = 0
@@ -148,6 +175,44 @@ def run_summary(result, config, static_wheel_load, fatigue=None):
                                     sim.run_in),
                 max_strain_ue=tires if line is None or tires is None else max(tires, line),
                 tire_max_strain_ue=tires, **fatigue)
+
+
+def vehicle_rows(result, vehicle):
+    """Vehicle ``vehicle``'s (1-based) part of a convoy's rows, as the rows
+    of a run with that vehicle alone (COLUMNS: its columns without the
+    index, its tires numbered 1..4)."""
+    out = np.zeros(len(result), dtype=DTYPE)
+    out["time"] = result["time"]
+    for name, column in zip(vehicle_columns(), vehicle_columns(vehicle)):
+        out[name] = result[column]
+    first = 4 * (vehicle - 1)
+    for name in ("Ft", "w", "zc", "epsx", "epsy", "eps"):
+        for i in TIRES:
+            out[f"{name}{i}"] = result[f"{name}{first + i}"]
+    return out
+
+
+def convoy_summary(result, config, static_wheel_loads, fatigue=None):
+    """:func:`run_summary` of a run's rows for one vehicle or several: for
+    several, MA1 (m/s^2) the largest over the vehicles, MZr (mm) over every
+    tire, peak_dynamic_load_N over every tire, DLC1..DLC4N per tire of the
+    pavement, and ``vehicles``, each vehicle's own run_summary (its MA1, MZr
+    under its tires, DLC1..DLC4). ``static_wheel_loads``: each vehicle's
+    (N, shape (4,))."""
+    vehicles = config.vehicles
+    if len(vehicles) == 1:
+        return run_summary(result, config, static_wheel_loads[0], fatigue)
+    each = []
+    for k, (vehicle, load) in enumerate(zip(vehicles, static_wheel_loads), 1):
+        alone = dataclasses.replace(config, vehicle=vehicle, convoy=())
+        each.append(run_summary(vehicle_rows(result, k), alone, load, fatigue))
+    summary = dict(each[0])
+    summary.update(MA1=max(e["MA1"] for e in each), MZr=max(e["MZr"] for e in each),
+                   peak_dynamic_load_N=max(e["peak_dynamic_load_N"] for e in each))
+    for k, e in enumerate(each):
+        summary.update({f"DLC{4 * k + i}": e[f"DLC{i}"] for i in TIRES})
+    summary["vehicles"] = each
+    return summary
 
 
 def responses(result, run_in=0.0):

@@ -146,6 +146,9 @@ def laws_fingerprint():
 #: rows computed before their share of the contact is added (the block's
 #: partial sums are read and written once per ROWS rows)
 ROWS = 4
+#: the rows of a pass's load factors (F_s sx_s, sy_s): one vehicle's tires,
+#: or the distinct wheel tracks of several (_load_by_track)
+LOAD_ROWS = 4
 #: slots of a mode in the interleaved state (NM, SLOTS, NN)
 U_, V_, S_, H_, X1_, X2_ = range(6)
 SLOTS = 6
@@ -231,10 +234,12 @@ if numba is not None:
 
     @numba.njit
     def _add_contact(acc, Y, sx, first, nx, m0, count):
-        """acc[k] += sum_j sx[first[k], m0 + j] U[m0 + j], acc[4 + k] likewise
-        with U', over the ``count`` (<= ROWS) rows from m0, for the nx
-        distinct contact abscissae k (tire first[k] at each)."""
+        """acc[k] += sum_j sx[first[k], m0 + j] U[m0 + j], acc[tires + k]
+        likewise with U', over the ``count`` (<= ROWS) rows from m0, for the nx
+        distinct contact abscissae k (tire first[k] at each); acc has 2 rows
+        per tire."""
         NN = acc.shape[1]
+        rates = acc.shape[0] // 2
         y0 = Y[m0]
         y1 = Y[m0 + 1 if count > 1 else m0]
         y2 = Y[m0 + 2 if count > 2 else m0]
@@ -248,27 +253,28 @@ if numba is not None:
             for n in range(NN):
                 acc[k, n] += (((c0 * y0[U_, n] + c1 * y1[U_, n]) + c2 * y2[U_, n])
                               + c3 * y3[U_, n])
-                acc[4 + k, n] += (((c0 * y0[V_, n] + c1 * y1[V_, n]) + c2 * y2[V_, n])
+                acc[rates + k, n] += (((c0 * y0[V_, n] + c1 * y1[V_, n]) + c2 * y2[V_, n])
                                   + c3 * y3[V_, n])
 
     @numba.njit(cache=True)
     def _reduce(T, syc, tire_x, nx, out):
-        """out[s] = sum_n syc[s, n] sum_b T[b, k(s), n] (rates: 4 + k(s)), k(s) =
-        tire_x[s] the distinct abscissa of tire s; a fixed order."""
+        """out[s] = sum_n syc[s, n] sum_b T[b, k(s), n] (rates: tires + k(s)),
+        k(s) = tire_x[s] the distinct abscissa of tire s; a fixed order."""
         out[:] = 0.0
         if nx == 0:
             return
         nblocks, _, NN = T.shape
-        for s in range(4):
+        tires = tire_x.size
+        for s in range(tires):
             k = tire_x[s]
             for n in range(NN):
                 tu = 0.0
                 tv = 0.0
                 for b in range(nblocks):
                     tu += T[b, k, n]
-                    tv += T[b, 4 + k, n]
+                    tv += T[b, tires + k, n]
                 out[s] += tu * syc[s, n]
-                out[4 + s] += tv * syc[s, n]
+                out[tires + s] += tv * syc[s, n]
 
 
 if numba is not None:
@@ -383,6 +389,34 @@ def _build_pass(fingerprint, parallel, exponential, what):
     return mode_pass
 
 
+def track_groups(sy):
+    """(rows, which): the distinct rows of sy (tires, NN), the sines across the
+    plate at the tires' tracks with their patch factors, as indices of a
+    first tire on each, and which of them each tire is on. Tires on one
+    track with one patch width share a row."""
+    _, rows, which = np.unique(sy, axis=0, return_index=True, return_inverse=True)
+    return rows, which.ravel()
+
+
+def load_by_track(force, sx, sy, groups):
+    """The load factors (fsx, sy) of a pass, LOAD_ROWS rows each, for more
+    tires than that: R_mn = sum_s F_s sx_sm sy_sn = sum_t (sum_{s on t} F_s
+    sx_sm) sy_tn over the tracks t of ``groups`` (:func:`track_groups`), so
+    that several vehicles in one lane load the plate in the pass of one.
+    More distinct tracks than LOAD_ROWS raise SimulationError (the numpy
+    path, fast_kernel = false, takes any)."""
+    rows, which = groups
+    if rows.size > LOAD_ROWS:
+        raise SimulationError(f"the fused kernel loads at most {LOAD_ROWS} distinct wheel "
+                              f"tracks, the tires are on {rows.size}: put the vehicles in one "
+                              "lane with the same track widths, or set fast_kernel = false")
+    fsx = np.zeros((LOAD_ROWS, sx.shape[1]))
+    np.add.at(fsx, which, force[:, None] * sx)
+    track_sines = np.zeros((LOAD_ROWS, sy.shape[1]))
+    track_sines[:rows.size] = sy[rows]
+    return fsx, track_sines
+
+
 _KERNELS = {}
 
 
@@ -428,14 +462,18 @@ class FusedModes:
         self.steps = 0
         self._names = (("z", "v", "f", "f_prev") if pavement.exponential
                        else ("z", "v", "a", "a_prev"))         # of slots U_, V_, S_, H_
-        self._T = np.zeros((self.nblocks, 8, NN))
-        self._out = np.zeros(8)
-        self._zero_x = np.zeros((4, NM))
-        self._zero_y = np.zeros((4, NN))
-        self._no_tires = np.zeros(4, dtype=np.int64)
+        #: the tires (4 per vehicle); the load's rows stay LOAD_ROWS (accept)
+        self.tires = tires = pavement.tire_count
+        self._T = np.zeros((self.nblocks, 2 * tires, NN))
+        self._out = np.zeros(2 * tires)
+        self._zero_x = np.zeros((LOAD_ROWS, NM))
+        self._zero_y = np.zeros((LOAD_ROWS, NN))
+        self._no_tires = np.zeros(tires, dtype=np.int64)
         self._no_propagator = np.zeros((NM, 0, NN))
         self._constants = np.array(pavement.coefficient_constants, dtype=float)
         self._contact_cache = (None, None)
+        #: (y bytes, track_groups) of the tires' last tracks (more than one vehicle)
+        self._tracks = (None, None)
         self._propagator = (None, None)
         #: ((dt, first step), the pass's step scalars)
         self._step_scalars = (None, None)
@@ -466,7 +504,8 @@ class FusedModes:
             state, _ = self.state()
             return self.pav.deflection(x, y, state.z, state.v)
         self._run(self._contact_shapes(x, y))
-        return self._out[:4].copy(), self._out[4:].copy()
+        tires = self.tires
+        return self._out[:tires].copy(), self._out[tires:].copy()
 
     def _contact_shapes(self, x, y):
         """(sx, first, nx, syc, tire_x): the sines at the tires, the nx distinct
@@ -476,8 +515,8 @@ class FusedModes:
         x = np.asarray(x, dtype=float)
         pattern = (x[:, None] == x[None, :]).tobytes()
         if self._contact_cache[0] != pattern:
-            tire_x, first = np.zeros(4, dtype=np.int64), []
-            for s in range(4):
+            tire_x, first = np.zeros(self.tires, dtype=np.int64), []
+            for s in range(self.tires):
                 same = [k for k, j in enumerate(first) if x[j] == x[s]]
                 if same:
                     tire_x[s] = same[0]
@@ -498,7 +537,15 @@ class FusedModes:
             self.sync()
             self.Y[:, H_, :] = self.Y[:, S_, :]
         sx, sy = self.pav.mode_shapes(x, y)
-        self._load = (np.asarray(force, dtype=float)[:, None] * sx, sy)
+        force = np.asarray(force, dtype=float)
+        if self.tires == LOAD_ROWS:
+            self._load = (force[:, None] * sx, sy)
+        else:
+            # the tracks change rarely (a lane change): grouped once per tracks
+            key = np.asarray(y, dtype=float).tobytes()
+            if self._tracks[0] != key:
+                self._tracks = (key, track_groups(sy))
+            self._load = load_by_track(force, sx, sy, self._tracks[1])
         self._predicted = False
         self.steps += 1
 

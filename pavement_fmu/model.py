@@ -34,7 +34,7 @@ from typing import Protocol
 
 import numpy as np
 
-from vrcommon.errors import SimulationError
+from vrcommon.errors import ParameterError, SimulationError
 from vrcommon.integrators import (ZHAI_PHI, ZHAI_PSI, ExponentialState, ZhaiState,
                                   relaxation_coefficients, relaxation_update,
                                   rk4_affine_coefficients, rk4_affine_update,
@@ -95,6 +95,8 @@ def _odd_sine_cube_integral(k, length):
 #: the strain outputs of a pavement without ``strain`` (Pavement.strain_outputs)
 NO_STRAIN_OUTPUTS = np.zeros(12)
 NO_STRAIN_OUTPUTS.flags.writeable = False
+#: the tires of one vehicle: a pavement loaded by N vehicles has TIRES_PER_VEHICLE * N
+TIRES_PER_VEHICLE = 4
 
 
 class Pavement:
@@ -104,10 +106,24 @@ class Pavement:
     Parameters
     ----------
     params : PavementParams
+    tires : int
+        The tires that load it (4 per vehicle; default one vehicle). Tire
+        4 k + i is tire i of vehicle k (0-based k), and takes the contact
+        patch ``patch_a{i}`` x ``patch_b{i}``: the patch parameters are per
+        tire of a vehicle.
     """
 
-    def __init__(self, params=None):
+    def __init__(self, params=None, tires=TIRES_PER_VEHICLE):
         self.params = p = params if params is not None else PavementParams()
+        if tires < TIRES_PER_VEHICLE or tires % TIRES_PER_VEHICLE:
+            raise ParameterError(f"a pavement is loaded by {TIRES_PER_VEHICLE} tires per "
+                                 f"vehicle, not {tires}")
+        if p.strain and tires != TIRES_PER_VEHICLE:
+            raise ParameterError("strain = true is for one vehicle only (the strain gauge's "
+                                 "tables are for four tires)")
+        #: the tires that load the plate (4 per vehicle)
+        self.tire_count = tires
+        vehicles = tires // TIRES_PER_VEHICLE
         self.road = make_road(p)
         self.section = s = plate_section(p.h1, p.h2, p.E1, p.E2, p.nu1, p.nu2, p.rho1, p.rho2)
         m = np.arange(1, p.NM + 1)
@@ -153,11 +169,11 @@ class Pavement:
         self._relax_cache = (None, None, None, None)
         #: ((x bytes, patch sines, point sines), (y bytes, ...)) of the last positions
         self._shape_cache = ((None, None, None), (None, None, None))
-        #: contact patches a x b (m), shape (4,) each, and their modal factors
-        #: (4, NM), (4, NN) on the sines at the tires, or None for point loads
-        #: (pavement_fmu.patch: R_mn and the patch-mean deflection)
-        self.patch_size = (np.array([p.patch_a1, p.patch_a2, p.patch_a3, p.patch_a4]),
-                           np.array([p.patch_b1, p.patch_b2, p.patch_b3, p.patch_b4]))
+        #: contact patches a x b (m), shape (tires,) each, and their modal factors
+        #: (tires, NM), (tires, NN) on the sines at the tires, or None for point
+        #: loads (pavement_fmu.patch: R_mn and the patch-mean deflection)
+        self.patch_size = (np.tile([p.patch_a1, p.patch_a2, p.patch_a3, p.patch_a4], vehicles),
+                           np.tile([p.patch_b1, p.patch_b2, p.patch_b3, p.patch_b4], vehicles))
         self.patch_factors = None
         if np.any(self.patch_size[0] > 0) or np.any(self.patch_size[1] > 0):
             self.patch_factors = (patch_factors(self.wavenumber_x, self.patch_size[0]),
@@ -238,8 +254,8 @@ class Pavement:
 
     # -- shapes ----------------------------------------------------------------
     def mode_shapes(self, x, y):
-        """sin(a_m x_i), shape (4, NM), and sin(b_n y_i), shape (4, NN), at the
-        four tires, each times tire i's patch factor (pavement_fmu.patch; 1
+        """sin(a_m x_i), shape (tires, NM), and sin(b_n y_i), shape (tires, NN),
+        at the tires, each times tire i's patch factor (pavement_fmu.patch; 1
         for a point load)."""
         p = self.params
         x = np.asarray(x, dtype=float)
@@ -270,8 +286,8 @@ class Pavement:
         return sx, sy
 
     def point_shapes(self, x, y):
-        """sin(a_m x_i), shape (4, NM), and sin(b_n y_i), shape (4, NN), at the
-        four points themselves (no patch factor): what a strain or deflection
+        """sin(a_m x_i), shape (tires, NM), and sin(b_n y_i), shape (tires, NN),
+        at the points themselves (no patch factor): what a strain or deflection
         at the patch centres is read with."""
         self.mode_shapes(x, y)
         return self._shape_cache[0][2], self._shape_cache[1][2]
@@ -321,11 +337,12 @@ class Pavement:
 
     def strain_outputs(self, x, y, force):
         """epsx1..4, epsy1..4, eps1..4 (microstrain; eps the larger of the two),
-        shape (12,): :meth:`tire_strain` in the order of the result columns
+        shape (12,) (3 per tire: 0 for several vehicles, which have no strain): :meth:`tire_strain` in the order of the result columns
         and Pavement.fmu's outputs; 0 without ``strain`` (not computed, and
         not paid for)."""
         if self.strain is None:
-            return NO_STRAIN_OUTPUTS
+            return NO_STRAIN_OUTPUTS if self.tire_count == TIRES_PER_VEHICLE \
+                else np.zeros(3 * self.tire_count)
         from .strain import strain_microstrain
         return strain_microstrain(*self.tire_strain(x, y, force))
 
@@ -338,7 +355,7 @@ class Pavement:
         return self.strain.history()
 
     def contact_flexibility(self, x, y):
-        """The static tail's flexibility at the tires (m/N), shape (4, 4): w_i
+        """The static tail's flexibility at the tires (m/N), shape (tires, tires): w_i
         grows by R_ij F_j; None without the tail."""
         return None if self.tail is None else self.tail.flexibility(x, y)
 

@@ -129,7 +129,7 @@ class StaticTail:
 
     The kernel tables are built for the tires' tracks (y) when they are first
     asked for, and again if the tracks change (0.14 s on the paper's
-    plate). State: Y (2 rates x 4 tires, N s), the force of the last step and
+    plate). State: Y (2 rates x the tires, N s), the force of the last step and
     the tracks and speeds of the last contact.
     """
 
@@ -155,14 +155,16 @@ class StaticTail:
         self._raw_memory = None
         self._fit_key = None
         self._memory_fit = None
+        #: the tires (4 per vehicle)
+        self.tires = pavement.tire_count
         #: tracks (y, m) and speeds (m/s) of the last contact
-        self.track = np.zeros(4)
-        self.speed = np.zeros(4)
+        self.track = np.zeros(self.tires)
+        self.speed = np.zeros(self.tires)
         self._step = None                   # (dt, decay, held, ramp) of the last step
         #: the compiled twin of interpolate_table (the pavement's, with the
         #: fused kernel), or None: numpy
         self.lookup_kernel = pavement.table_kernel
-        self.start(np.zeros(4), self.track)
+        self.start(np.zeros(self.tires), self.track)
 
     # -- the kernel ---------------------------------------------------------------
     def _asphalt_share(self, d_asphalt):
@@ -234,7 +236,7 @@ class StaticTail:
                                  self.lookup_kernel)
 
     def flexibility(self, x, y):
-        """R (m/N), shape (4, 4): the tail's deflection at tire i under a unit
+        """R (m/N), shape (tires, tires): the tail's deflection at tire i under a unit
         force at tire j, instantaneous modulus: T(x_i - x_j) - T(x_i + x_j)."""
         self._ensure(y)
         x = np.asarray(x, float)
@@ -252,10 +254,10 @@ class StaticTail:
 
     # -- memory -----------------------------------------------------------------
     def _fit(self, speeds):
-        """(nu, weight), shape (2, 4) each: the decay rates lambda_k + mu_ik (1/s)
+        """(nu, weight), shape (2, tires) each: the decay rates lambda_k + mu_ik (1/s)
         and r_k W_ik (m/(N s)) of the memory at the tires' speeds (m/s)."""
-        nu = np.empty((2, 4))
-        weight = np.empty((2, 4))
+        nu = np.empty((2, self.tires))
+        weight = np.empty((2, self.tires))
         a2 = self.wavenumbers ** 2
         for i, v in enumerate(speeds):
             S, S0 = self.strips[(self._tracks[i], self._tracks[i])]
@@ -303,7 +305,7 @@ class StaticTail:
             self._memory_fit = None
 
     def memory(self, x, y, vx):
-        """w_memory (m), shape (4,): the relaxation of the truncated modes.
+        """w_memory (m), shape (tires,): the relaxation of the truncated modes.
         The tracks y (m) and speeds vx (m/s) given here serve the next step too."""
         y, vx = np.asarray(y, dtype=float), np.asarray(vx, dtype=float)
         raw = y.tobytes() + vx.tobytes()
@@ -311,7 +313,7 @@ class StaticTail:
             self._raw_memory = raw
             self._use(y.copy(), vx.copy())
         if not self.viscoelastic:
-            return np.zeros(4)
+            return np.zeros(self.tires)
         nu, weight = self._memory_coefficients()
         edge = np.diagonal(self.flexibility(x, y)) / self._interior
         return edge * (weight * self.Y).sum(axis=0)
@@ -320,9 +322,9 @@ class StaticTail:
     def start(self, force, y):
         """No history before the start: Y = 0 (as X1 = X2 = 0 for the retained
         modes); force (N) at the tracks y (m)."""
-        self.Y = np.zeros((2, 4))
+        self.Y = np.zeros((2, self.tires))
         self.force = np.array(force, dtype=float)
-        self.slope = np.zeros(4)
+        self.slope = np.zeros(self.tires)
         self._raw_memory = None
         self._use(np.array(y, dtype=float), self.speed)
         self._dt = 0.0                      # the step being taken (s)
@@ -347,7 +349,7 @@ class StaticTail:
     def accept(self, force):
         force = np.array(force, dtype=float)
         dt = self._dt
-        self.slope = (force - self.force) / dt if dt > 0.0 else np.zeros(4)
+        self.slope = (force - self.force) / dt if dt > 0.0 else np.zeros(self.tires)
         self.force = force
 
     def get_state(self):
@@ -355,10 +357,10 @@ class StaticTail:
                 "track": self.track.copy(), "speed": self.speed.copy()}
 
     def set_state(self, state):
-        self.Y = np.array(state["memory"], dtype=float).reshape(2, 4)
+        self.Y = np.array(state["memory"], dtype=float).reshape(2, self.tires)
         self._dt = 0.0
         self._raw_memory = None
         self.force, self.slope, track, speed = (
-            np.array(state[k], dtype=float).reshape(4)
+            np.array(state[k], dtype=float).reshape(self.tires)
             for k in ("force", "slope", "track", "speed"))
         self._use(track, speed)
