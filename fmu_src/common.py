@@ -89,14 +89,15 @@ class StepParams:
 TIRE_NAMES = ("front-left", "rear-left", "front-right", "rear-right")
 
 
-def tire_names(name):
-    """name1..name4, one per tire."""
-    return tuple(f"{name}{i}" for i in range(1, TIRES + 1))
+def tire_names(name, count=TIRES):
+    """name1..name<count>, one per tire (four per vehicle)."""
+    return tuple(f"{name}{i}" for i in range(1, count + 1))
 
 
 @dataclass(frozen=True)
 class Signal:
-    """An input or output: name1..name4, one per tire, or ``name`` alone when
+    """An input or output: name1..name4, one per tire (name1..name<4 N> for
+    the tires of N vehicles: one start value each), or ``name`` alone when
     ``start`` has one value. ``description`` may hold {i} and {tire}."""
     name: str
     unit: str
@@ -105,10 +106,13 @@ class Signal:
 
     @property
     def names(self):
-        return (self.name,) if len(self.start) == 1 else tire_names(self.name)
+        return (self.name,) if len(self.start) == 1 else tire_names(self.name, len(self.start))
 
     def describe(self, index):
-        return self.description.format(i=index + 1, tire=TIRE_NAMES[index % TIRES])
+        tire = TIRE_NAMES[index % TIRES]
+        if len(self.start) > TIRES:
+            tire = f"vehicle {index // TIRES + 1}, {tire}"
+        return self.description.format(i=index + 1, tire=tire)
 
 
 def _when(when, message):
@@ -261,9 +265,9 @@ class ModelSlave(Fmi2Slave):
         self._output_values[:] = np.concatenate(parts)
 
     def _read_inputs(self, when=None):
-        """The inputs, shape (len(inputs), 4); a non-finite one raises,
+        """The inputs, shape (len(inputs), tires); a non-finite one raises,
         ``when`` (if given) opening the message."""
-        u = self._input_values.reshape(len(self.inputs), TIRES).copy()
+        u = self._input_values.reshape(len(self.inputs), -1).copy()
         # the sum first: one reduction (as in _check_finite)
         if not math.isfinite(np.add.reduce(self._input_values)) and not np.isfinite(u).all():
             i, j = np.argwhere(~np.isfinite(u))[0]
@@ -587,7 +591,8 @@ class ModelSlave(Fmi2Slave):
             Array, Maybe = state_codec.Array, state_codec.Maybe
             state_codec.check_layout(tree, dict(
                 signals=Array("float64", self._signals.shape), model=model_layout,
-                prev=Maybe(Array("float64", (len(self.inputs), TIRES))),
+                prev=Maybe(Array("float64", (len(self.inputs),
+                                             self._input_count // len(self.inputs)))),
                 clock=(float, int, Maybe(float)), failure=Maybe(str), start_time=float,
                 start_key=Maybe(tuple), initializing=bool), "state")
             t_base, n, h = tree["clock"]

@@ -23,6 +23,12 @@ the outputs at the start time are set.
 A relative ``road_file`` (a measured profile, road = 2) names a file in the
 FMU's resources/roads folder, where ``vrcosim build`` puts the configured
 one; an absolute path is used as it is.
+
+Tire ports: four per vehicle (TIRE_COUNT, fixed when the FMU is built: a
+model description cannot change). ``vrcosim build`` for a configuration of
+N vehicles writes TIRE_COUNT = 4 N into the FMU's copy of this script
+(master.export.build.stage_tire_count): ports Ft1..Ft<4 N> and the rest,
+tire 4 (k - 1) + i being tire i of vehicle k.
 """
 import os
 
@@ -33,10 +39,16 @@ from pavement_fmu import Pavement as PavementModel, PavementParams
 from fmu_src.common import TIME_SLACK, ModelSlave as Fmi2Slave, Signal, tire_names
 from pavement_fmu.fatigue import damage_along_line
 
+#: the tires the FMU has ports for (the build sets it: module docstring)
+TIRE_COUNT = 4
 #: contact points of the default vehicle at t = 0 (x0 = 280 m + (l1, -l2), y0 =
-#: 12 m + (-df, -dr, df, dr)), so the FMU runs alone on the default plate
-DEFAULT_X = (283.29, 278.52, 283.29, 278.52)
-DEFAULT_Y = (10.1, 10.2, 13.9, 13.8)
+#: 12 m + (-df, -dr, df, dr)), so the FMU runs alone on the default plate; the
+#: further vehicles of a convoy 20 m behind one another
+DEFAULT_X = tuple(x - 20.0 * k for k in range(TIRE_COUNT // 4)
+                  for x in (283.29, 278.52, 283.29, 278.52))
+DEFAULT_Y = (10.1, 10.2, 13.9, 13.8) * (TIRE_COUNT // 4)
+#: no start value given: 0 at every tire
+ZEROS = (0.0,) * TIRE_COUNT
 #: the folder in the FMU's resources a relative road_file is looked up in
 ROADS_FOLDER = "roads"
 #: with paper_phase the rear tires (2, 4) sample the roughness from the front
@@ -50,10 +62,11 @@ def _feedthrough():
     on every tire's force and position (R_ij F_j) and on its own speed (the
     tail's memory); those are declared always, as a structural parameter
     cannot change the model description."""
-    ft, xt, yt, vxt = (tire_names(n) for n in ("Ft", "xt", "yt", "vxt"))
+    ft, xt, yt, vxt = (tire_names(n, TIRE_COUNT) for n in ("Ft", "xt", "yt", "vxt"))
     tail = tuple(ft) + tuple(xt) + tuple(yt)
     deps = {}
-    for i, phase in enumerate(PHASE_TIRE):
+    phases = [4 * (i // 4) + PHASE_TIRE[i % 4] for i in range(TIRE_COUNT)]
+    for i, phase in enumerate(phases):
         surface = (xt[i], yt[i]) + ((xt[phase - 1],) if phase != i + 1 else ())
         deflection = tail + (vxt[i],)
         # the surface's inputs are among the deflection's but paper_phase's
@@ -72,23 +85,24 @@ class Pavement(Fmi2Slave):
 
     parameter_classes = (PavementParams,)
     inputs = (
-        Signal("Ft", "N", "force of tire {i} ({tire}) on the pavement, down positive"),
+        Signal("Ft", "N", "force of tire {i} ({tire}) on the pavement, down positive", ZEROS),
         Signal("xt", "m", "contact point of tire {i} ({tire}) on the plate, along x", DEFAULT_X),
         Signal("yt", "m", "contact point of tire {i} ({tire}) on the plate, across (y)",
                DEFAULT_Y),
-        Signal("vxt", "m/s", "speed of the contact point of tire {i} ({tire}) along x"),
+        Signal("vxt", "m/s", "speed of the contact point of tire {i} ({tire}) along x", ZEROS),
     )
     outputs = (
         Signal("zc", "m", "road surface elevation under tire {i} ({tire}), up positive: "
-               "roughness minus deflection"),
-        Signal("vzc", "m/s", "rate of the road surface elevation under tire {i} ({tire})"),
-        Signal("w", "m", "plate deflection under tire {i} ({tire}), down positive"),
+               "roughness minus deflection", ZEROS),
+        Signal("vzc", "m/s", "rate of the road surface elevation under tire {i} ({tire})",
+               ZEROS),
+        Signal("w", "m", "plate deflection under tire {i} ({tire}), down positive", ZEROS),
         Signal("epsx", "1", "longitudinal strain (microstrain, tension positive) at depth "
                "strain_depth (0: the bottom of the asphalt) under the centre of tire {i} "
-               "({tire})"),
+               "({tire})", ZEROS),
         Signal("epsy", "1", "transverse strain (microstrain, tension positive) at depth "
-               "strain_depth under the centre of tire {i} ({tire})"),
-        Signal("eps", "1", "the larger of epsx{i} and epsy{i} (microstrain)"),
+               "strain_depth under the centre of tire {i} ({tire})", ZEROS),
+        Signal("eps", "1", "the larger of epsx{i} and epsy{i} (microstrain)", ZEROS),
         Signal("damage_per_pass", "1", "the largest Miner fatigue damage over the line of "
                "strain output points (strain_points > 0), from the run's strain history; "
                "set at the stop time of fmi2SetupExperiment (0 before, and without a line)",
@@ -106,7 +120,7 @@ class Pavement(Fmi2Slave):
         return values
 
     def make_model(self, params):
-        model = PavementModel(params)
+        model = PavementModel(params, tires=TIRE_COUNT)
         check_stable_step(model, self.step_size, "step")
         return model
 

@@ -350,10 +350,13 @@ def cmd_verify(args):
 
 
 def cmd_build(args):
-    from .export.build import DEFAULT_DIR, build_fmus
-    # a configured measured profile (road = 2) goes into Pavement.fmu's resources
-    pavement = _config(args, given=()).pavement if (args.config or args.overrides) else None
-    for path in build_fmus(DEFAULT_DIR if args.out is None else args.out, pavement):
+    from .export.build import DEFAULT_TIRES, build_fmus, fmu_folder
+    # a configured measured profile (road = 2) goes into Pavement.fmu's
+    # resources; a convoy sets Pavement.fmu's tire ports (4 per vehicle)
+    config = _config(args, given=()) if (args.config or args.overrides) else None
+    pavement = config.pavement if config is not None else None
+    tires = 4 * len(config.vehicles) if config is not None else DEFAULT_TIRES
+    for path in build_fmus(fmu_folder(tires) if args.out is None else args.out, pavement, tires):
         print(path)
     return 0
 

@@ -41,18 +41,58 @@ class PowerBond:
     bond): ``force`` is an output of ``force_source`` and an input of
     ``velocity_source``, ``velocity`` the other way round. The power it
     carries from ``force_source`` to the other side is ``sign * force *
-    velocity`` (W)."""
+    velocity`` (W). The inputs they arrive at have the same names unless
+    ``force_input`` (of ``velocity_source``) or ``velocity_input`` (of
+    ``force_source``) say otherwise (a convoy's vehicle k: its vzc1 is the
+    pavement's vzc<4 k + 1>)."""
     force_source: str
     force: str
     velocity_source: str
     velocity: str
     sign: float = 1.0
+    force_input: str = None
+    velocity_input: str = None
 
 
 #: one bond per tire: the tire force Ft_i (N, down on the pavement) against
 #: the surface rate vzc_i (m/s, up); the vehicle delivers -Ft_i * vzc_i (W)
 #: to the pavement
 BONDS = tuple(PowerBond("vehicle", f"Ft{i}", "pavement", f"vzc{i}", sign=-1.0) for i in TIRES)
+
+
+def vehicle_slaves(vehicles=1):
+    """The slave names of the vehicles: "vehicle" for one, "vehicle1" ..
+    "vehicleN" for a convoy."""
+    return ["vehicle"] if vehicles == 1 else [f"vehicle{k}" for k in range(1, vehicles + 1)]
+
+
+def pavement_port(name, vehicle):
+    """Pavement.fmu's port of vehicle ``vehicle``'s (0-based) tire variable
+    ``name`` (Ft3, zc1, ...): its tire i is the pavement's tire 4 vehicle + i."""
+    stem, tire = name.rstrip("0123456789"), int(name[len(name.rstrip("0123456789")):])
+    return f"{stem}{4 * vehicle + tire}"
+
+
+def convoy_connections(vehicles=1):
+    """The connections of ``vehicles`` Vehicle.fmu instances with one
+    Pavement.fmu of 4 ``vehicles`` tire ports (CONNECTIONS for one)."""
+    if vehicles == 1:
+        return CONNECTIONS
+    out = []
+    for k, slave in enumerate(vehicle_slaves(vehicles)):
+        out += [Connection(slave, n, "pavement", pavement_port(n, k)) for n in VEHICLE_TO_PAVEMENT]
+    for k, slave in enumerate(vehicle_slaves(vehicles)):
+        out += [Connection("pavement", pavement_port(n, k), slave, n) for n in PAVEMENT_TO_VEHICLE]
+    return tuple(out)
+
+
+def convoy_bonds(vehicles=1):
+    """One power bond per tire of every vehicle (BONDS for one)."""
+    if vehicles == 1:
+        return BONDS
+    return tuple(PowerBond(slave, f"Ft{i}", "pavement", pavement_port(f"vzc{i}", k), sign=-1.0,
+                           force_input=pavement_port(f"Ft{i}", k), velocity_input=f"vzc{i}")
+                 for k, slave in enumerate(vehicle_slaves(vehicles)) for i in TIRES)
 
 
 def start_forces_converged(new, old):

@@ -30,6 +30,13 @@ ISO_N0 = 0.1
 TRACK_OF_TIRE = np.array([0, 0, 1, 1])
 
 
+def tracks_of(x):
+    """The wheel track (0, 1) of each tire at the positions x: TRACK_OF_TIRE
+    per vehicle of four tires (tire 4 k + i is tire i of vehicle k)."""
+    count = len(x)
+    return TRACK_OF_TIRE if count == 4 else np.tile(TRACK_OF_TIRE, count // 4)
+
+
 class RoadProfile:
     """Sinusoidal profile r(x) = A_r sin(2 pi x / L0) (m, up positive).
 
@@ -51,13 +58,14 @@ class RoadProfile:
         return cls(params.A_r, params.L0, params.paper_phase)
 
     def sample_positions(self, x):
-        """Where each of the four tires samples the profile (m)."""
+        """Where each tire samples the profile (m), four per vehicle."""
         x = np.asarray(x, dtype=float)
         if not self.paper_phase:
             return x
-        xs = x.copy()
-        xs[[1, 3]] = 2.0 * x[[0, 2]] - x[[1, 3]]
-        return xs
+        per_vehicle = x.reshape(-1, 4)
+        xs = per_vehicle.copy()
+        xs[:, [1, 3]] = 2.0 * per_vehicle[:, [0, 2]] - per_vehicle[:, [1, 3]]
+        return xs.ravel()
 
     def elevation(self, x):
         """r at the tires (m)."""
@@ -112,16 +120,16 @@ class InterpolatedRoad:
         return self._interpolate(x, np.full(x.size, track))[0]
 
     def elevation(self, x):
-        """r at the four tires (m)."""
-        return self._interpolate(x, TRACK_OF_TIRE)[0]
+        """r at the tires (m), four per vehicle."""
+        return self._interpolate(x, tracks_of(x))[0]
 
     def slope(self, x):
-        """dr/dx at the four tires (1)."""
-        return self._interpolate(x, TRACK_OF_TIRE)[1]
+        """dr/dx at the tires (1), four per vehicle."""
+        return self._interpolate(x, tracks_of(x))[1]
 
     def rigid_surface(self, x, vx):
         """r (m) and dr/dt (m/s) at the tires moving at vx (m/s)."""
-        r, slope = self._interpolate(x, TRACK_OF_TIRE)
+        r, slope = self._interpolate(x, tracks_of(x))
         return r, slope * np.asarray(vx, dtype=float)
 
 

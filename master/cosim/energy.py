@@ -37,10 +37,15 @@ class BondPowers:
                                                    dtype=np.intp)
             forces = [b.force for _, b in members]
             velocities = [b.velocity for _, b in members]
+            # where each arrives (the same names, but across a convoy's ports)
+            forces_in = [b.force_input or b.force for _, b in members]
+            velocities_in = [b.velocity_input or b.velocity for _, b in members]
             self._groups.append((fs, vs, np.array([p for p, _ in members], dtype=np.intp),
                                  np.array([b.sign for _, b in members]),
-                                 index(outputs_of[fs], forces), index(input_names[fs], velocities),
-                                 index(outputs_of[vs], velocities), index(input_names[vs], forces)))
+                                 index(outputs_of[fs], forces),
+                                 index(input_names[fs], velocities_in),
+                                 index(outputs_of[vs], velocities),
+                                 index(input_names[vs], forces_in)))
         self.sides = tuple(dict.fromkeys(side for g in self._groups for side in g[:2]))
 
     def powers(self, exchanged, applied):

@@ -2,13 +2,35 @@
 from the algorithms (they read slaves, never step them)."""
 import numpy as np
 
-from ..results import COLUMNS, Recorder
+from ..coupling import vehicle_slaves
+from ..results import COLUMNS, Recorder, result_columns
 from .energy import BondPowers, EnergyLedger
 
 #: where each recorded column comes from
 COLUMN_SOURCE = {name: ("pavement" if name[:1] == "w" or name.startswith(("zc", "eps"))
                          else "vehicle")
                  for name in COLUMNS if name != "time"}
+
+
+def column_sources(vehicles=1):
+    """[(slave, output)] of each recorded column after time
+    (master.results.result_columns): for a convoy, vehicle k's columns
+    (zb_k, ...) and its tires' forces from its own Vehicle.fmu, the rest
+    from Pavement.fmu, each by its own name."""
+    if vehicles == 1:
+        return [(COLUMN_SOURCE[c], c) for c in COLUMNS[1:]]
+    slaves = vehicle_slaves(vehicles)
+    out = []
+    for column in result_columns(vehicles)[1:]:
+        name, _, index = column.partition("_")
+        if index:
+            out.append((slaves[int(index) - 1], name))
+        elif column.startswith("Ft"):
+            tire = int(column[2:]) - 1
+            out.append((slaves[tire // 4], f"Ft{tire % 4 + 1}"))
+        else:
+            out.append(("pavement", column))
+    return out
 
 
 class RecordingObserver:
@@ -21,16 +43,18 @@ class RecordingObserver:
     without a lookup per column).
     """
 
-    def __init__(self, capacity, sink=None, progress=None):
-        self.recorder = Recorder(capacity, sink, progress)
-        self.outputs = {src: [c for c in COLUMNS[1:] if COLUMN_SOURCE[c] == src]
-                        for src in ("vehicle", "pavement")}
+    def __init__(self, capacity, sink=None, progress=None, vehicles=1):
+        self.recorder = Recorder(capacity, sink, progress, vehicles)
+        #: (slave, output) of each column after time
+        self.sources = column_sources(vehicles)
+        self.outputs = {src: [n for s, n in self.sources if s == src]
+                        for src in vehicle_slaves(vehicles) + ["pavement"]}
         self._layout = self._gather = None
 
     def observe(self, t, values):
         layout = tuple(getattr(values[src], "names", None) for src in self.outputs)
         if None in layout:
-            row = [t] + [values[COLUMN_SOURCE[c]][c] for c in COLUMNS[1:]]
+            row = [t] + [values[src][name] for src, name in self.sources]
         else:
             if layout != self._layout:
                 self._layout, self._gather = layout, self._gather_index(layout)
@@ -39,12 +63,13 @@ class RecordingObserver:
         self.recorder.append_row(row)
 
     def _gather_index(self, layout):
-        """Positions of COLUMNS[1:] in the slaves' read arrays joined in order."""
+        """Positions of the columns after time in the slaves' read arrays
+        joined in order."""
         offset, position = 0, {}
         for src, names in zip(self.outputs, layout):
             position.update({(src, n): offset + i for i, n in enumerate(names)})
             offset += len(names)
-        return np.array([position[COLUMN_SOURCE[c], c] for c in COLUMNS[1:]], dtype=np.intp)
+        return np.array([position[source] for source in self.sources], dtype=np.intp)
 
     def rows(self):
         return self.recorder.rows()

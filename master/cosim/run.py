@@ -26,11 +26,11 @@ from pavement_fmu.road import FILE
 from .. import interrupts
 from .algorithms import make_algorithm
 from ..config import step_count, with_strain_line
-from ..coupling import (BONDS, CONNECTIONS, FORCES, PAVEMENT_TO_VEHICLE, POSITIONS, TIRES,
-                        consistent_start)
+from ..coupling import (FORCES, PAVEMENT_TO_VEHICLE, POSITIONS, TIRES, consistent_start,
+                        convoy_bonds, convoy_connections, pavement_port, vehicle_slaves)
 from .observers import EnergyObserver, RecordingObserver
 from ..reference import preroll_vehicle
-from ..results import fatigue_summary, recorded_run, run_summary
+from ..results import convoy_summary, fatigue_summary, recorded_run
 
 VEHICLE_START = ["start_zb", "start_theta", "start_phi", "start_zt1", "start_zt2", "start_zt3",
                  "start_zt4"]
@@ -41,22 +41,42 @@ VEHICLE_START_RATE = ["start_vzb", "start_vtheta", "start_vphi", "start_vzt1", "
 def fmu_parameters(config):
     """(vehicle, pavement) FMU start values from a Config: every physical
     parameter by its own name, the internal step, and the vehicle's start
-    state (its pre-roll, computed with the same model code as the reference)."""
-    vehicle = dataclasses.asdict(config.vehicle)
+    state (its pre-roll, computed with the same model code as the reference).
+    The vehicle is config.vehicle (a convoy's: :func:`convoy_parameters`)."""
+    return vehicle_parameters(config, config.vehicle), pavement_parameters(config)
+
+
+def convoy_parameters(config):
+    """([vehicle, ...], pavement) FMU start values: one Vehicle.fmu's per
+    vehicle of the configuration (each prerolled alone), Pavement.fmu's."""
+    return ([vehicle_parameters(config, v) for v in config.vehicles],
+            pavement_parameters(config))
+
+
+def pavement_parameters(config):
+    """Pavement.fmu's start values: its parameters and the internal step."""
     pavement = dataclasses.asdict(config.pavement)
-    vehicle["step"] = pavement["step"] = config.simulation.dt
+    pavement["step"] = config.simulation.dt
     if config.pavement.road != FILE:
         # the FMU's default (no file) and not used: exports stay as they were
         del pavement["road_file"], pavement["road_file_max_spacing"]
+    return pavement
+
+
+def vehicle_parameters(config, params):
+    """Vehicle.fmu's start values for the vehicle of VehicleParams ``params``:
+    its parameters, the internal step and its start state."""
+    vehicle = dataclasses.asdict(params)
+    vehicle["step"] = config.simulation.dt
     if config.simulation.preroll > 0:
-        z, v = preroll_vehicle(Vehicle(config.vehicle), make_road(config.pavement),
+        z, v = preroll_vehicle(Vehicle(params), make_road(config.pavement),
                                config.simulation.preroll, config.simulation.dt)
         vehicle.update(zip(VEHICLE_START, z))
         vehicle.update(zip(VEHICLE_START_RATE, v))
         vehicle["start_at_rest"] = False
     else:
         vehicle["start_at_rest"] = True
-    return vehicle, pavement
+    return vehicle
 
 
 def start_inputs(config, vehicle_values=None):
@@ -109,18 +129,29 @@ def initialize(slaves, start="loop", inputs=None):
             slave.set_inputs(tuple(inputs[name]), list(inputs[name].values()))
             slave.exit_initialization()
         return
-    vehicle, pavement = slaves["vehicle"], slaves["pavement"]
-    positions = vehicle.get_outputs(POSITIONS)
+    pavement = slaves["pavement"]
+    # every vehicle (one, or a convoy's: vehicle k's tire i is the pavement's 4 k + i)
+    vehicles = [slave for name, slave in slaves.items() if name != "pavement"]
+    ports = lambda names: [pavement_port(n, k) for k in range(len(vehicles)) for n in names]
+    positions = np.concatenate([v.get_outputs(POSITIONS) for v in vehicles])
+    surface_ports = [f"zc{i}" for i in range(1, 4 * len(vehicles) + 1)] + \
+        [f"vzc{i}" for i in range(1, 4 * len(vehicles) + 1)]
+    inputs_of_pavement = ports(POSITIONS) + ports(FORCES)
 
     def vehicle_forces(zc, vzc):
-        vehicle.set_inputs(PAVEMENT_TO_VEHICLE, np.concatenate([zc, vzc]))
-        return vehicle.get_outputs(FORCES)
+        forces = []
+        for k, vehicle in enumerate(vehicles):
+            part = slice(4 * k, 4 * k + 4)
+            vehicle.set_inputs(PAVEMENT_TO_VEHICLE, np.concatenate([zc[part], vzc[part]]))
+            forces.append(vehicle.get_outputs(FORCES))
+        return np.concatenate(forces)
 
     def pavement_surface(force):
-        force = np.zeros(4) if force is None else force
-        pavement.set_inputs(POSITIONS + FORCES, np.concatenate([positions, force]))
-        values = pavement.get_outputs(PAVEMENT_TO_VEHICLE)
-        return values[:4], values[4:]
+        force = np.zeros(4 * len(vehicles)) if force is None else force
+        pavement.set_inputs(inputs_of_pavement, np.concatenate([positions, force]))
+        values = pavement.get_outputs(surface_ports)
+        half = len(values) // 2
+        return values[:half], values[half:]
 
     consistent_start(vehicle_forces, pavement_surface)
     for slave in slaves.values():
@@ -128,18 +159,25 @@ def initialize(slaves, start="loop", inputs=None):
 
 
 def open_slaves(config, paths, values=None):
-    """Instantiate both FMUs, ``paths`` = (Vehicle.fmu, Pavement.fmu), in
-    initialization mode; ``values``: fmu_parameters(config), computed when
-    omitted."""
+    """Instantiate the FMUs, ``paths`` = (Vehicle.fmu, Pavement.fmu), in
+    initialization mode: one Vehicle.fmu per vehicle (master.coupling.
+    vehicle_slaves names them) and Pavement.fmu; ``values``:
+    convoy_parameters(config) (or fmu_parameters(config) for one vehicle),
+    computed when omitted."""
     from .slaves import FMUSlave
     vehicle_path, pavement_path = paths
-    vehicle_values, pavement_values = fmu_parameters(config) if values is None else values
+    vehicle_values, pavement_values = convoy_parameters(config) if values is None else values
+    if isinstance(vehicle_values, dict):
+        vehicle_values = [vehicle_values]
     slaves = {}
     try:
-        slaves["vehicle"] = FMUSlave(vehicle_path, "vehicle")
+        names = vehicle_slaves(len(vehicle_values))
+        for name in names:
+            slaves[name] = FMUSlave(vehicle_path, name)
         slaves["pavement"] = FMUSlave(pavement_path, "pavement")
         stop = config.simulation.duration
-        slaves["vehicle"].enter_initialization(vehicle_values, stop_time=stop)
+        for name, values_of_vehicle in zip(names, vehicle_values):
+            slaves[name].enter_initialization(values_of_vehicle, stop_time=stop)
         slaves["pavement"].enter_initialization(pavement_values, stop_time=stop)
     except Exception:
         close_slaves(slaves)
@@ -156,6 +194,16 @@ def close_slaves(slaves):
 #: forces and surface, the body acceleration and the deflections
 ESTIMATED = {"vehicle": tuple(FORCES) + ("ab",),
              "pavement": tuple(PAVEMENT_TO_VEHICLE) + tuple(f"w{i}" for i in TIRES)}
+
+
+def estimated(vehicles=1):
+    """ESTIMATED for ``vehicles`` Vehicle.fmu instances on one Pavement.fmu."""
+    if vehicles == 1:
+        return ESTIMATED
+    out = {name: ESTIMATED["vehicle"] for name in vehicle_slaves(vehicles)}
+    out["pavement"] = tuple(pavement_port(n, k) for n in ESTIMATED["pavement"]
+                            for k in range(vehicles))
+    return out
 
 
 def pavement_fatigue(slave, params):
@@ -215,24 +263,32 @@ def run_cosim(config, algorithm="jacobi", step=None, extrapolation=None, fmu_dir
         step_bounds(sim.dt, adaptive, estimator, step_min, step_max, step)  # before any FMU
     if start not in START_MODES:
         raise ParameterError(f"unknown start {start!r} (known: {', '.join(START_MODES)})")
+    vehicles = len(config.vehicles)
+    if vehicles > 1 and start != "loop":
+        raise ParameterError(f"start {start!r} is for one vehicle; a convoy starts by the "
+                             "start-up loop (start 'loop')")
     from ..export.build import ensure_fmus
-    paths = ensure_fmus(fmu_dir)  # a build on demand is not part of the run's wall time
+    # a build on demand is not part of the run's wall time
+    paths = ensure_fmus(fmu_dir, tires=4 * vehicles)
     wall0 = _time.perf_counter()
-    observer = observer if observer is not None else RecordingObserver(steps + 1, sink, progress)
-    values = fmu_parameters(config)
-    inputs = None if start == "loop" else start_inputs(config, values[0])
+    observer = (observer if observer is not None
+                else RecordingObserver(steps + 1, sink, progress, vehicles))
+    values = convoy_parameters(config)
+    inputs = None if start == "loop" else start_inputs(config, values[0][0])
+    connections, bonds = convoy_connections(vehicles), convoy_bonds(vehicles)
     max_iterations = 1
     with recorded_run(observer, progress):
         slaves = open_slaves(config, paths, values)
         try:
-            alg = make_algorithm(algorithm, slaves, CONNECTIONS, sim.dt if step is None else step,
+            alg = make_algorithm(algorithm, slaves, connections, sim.dt if step is None else step,
                                  extrapolation, observed=observer.outputs, **options)
             if adaptive is None:
                 driver = FixedSteps(alg, steps)
             else:
                 driver = AdaptiveAlgorithm(alg, sim.dt, steps, adaptive, estimator, step_min,
-                                           step_max, step, signals=ESTIMATED, bonds=BONDS)
-            energy = EnergyObserver(BONDS, alg, steps + 1)
+                                           step_max, step, signals=estimated(vehicles),
+                                           bonds=bonds)
+            energy = EnergyObserver(bonds, alg, steps + 1)
             initialize(slaves, start, inputs)
             first = driver.initialize()
             if start == "fmpy-ssp":
@@ -252,7 +308,8 @@ def run_cosim(config, algorithm="jacobi", step=None, extrapolation=None, fmu_dir
             close_slaves(slaves)
     rows = observer.rows()
     energy_summary = energy.summary()
-    summary = dict(run_summary(rows, config, Vehicle(config.vehicle).static_wheel_load, fatigue),
+    loads = [Vehicle(v).static_wheel_load for v in config.vehicles]
+    summary = dict(convoy_summary(rows, config, loads, fatigue),
                    wall_s=_time.perf_counter() - wall0,
                    algorithm=algorithm, step=step,
                    extrapolation=alg.extrapolation, steps=energy.count - 1,

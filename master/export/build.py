@@ -29,7 +29,7 @@ import xml.etree.ElementTree as ElementTree
 import zipfile
 from pathlib import Path
 
-from vrcommon.errors import VrcosimError
+from vrcommon.errors import ConfigError, VrcosimError
 
 log = logging.getLogger(__name__)
 
@@ -70,8 +70,44 @@ REQUIRED_MODULES = ("numpy", "scipy")
 PYTHON_OVERRIDE = "VRCOSIM_FMU_PYTHON"
 
 
-def _stage(stage, script, package):
-    """Copy what one FMU carries into ``stage``; returns (script, project dirs)."""
+#: Pavement.fmu's tire ports unless a configuration asks for more (one vehicle)
+DEFAULT_TIRES = 4
+#: the line of fmu_src/pavement_slave.py that fixes its tire ports
+TIRE_COUNT_LINE = f"TIRE_COUNT = {DEFAULT_TIRES}\n"
+
+
+def stage_tire_count(script, tires):
+    """Write ``tires`` into the staged copy of pavement_slave.py (its
+    TIRE_COUNT line): the ports of the FMU built from it."""
+    text = script.read_text()
+    if text.count(TIRE_COUNT_LINE) != 1:
+        raise VrcosimError(f"{script.name} has no line {TIRE_COUNT_LINE.strip()!r} to set the "
+                           "tire count in")
+    script.write_text(text.replace(TIRE_COUNT_LINE, f"TIRE_COUNT = {int(tires)}\n"))
+
+
+def tire_ports(path):
+    """The tire ports of the Pavement.fmu at ``path``: its inputs Ft1, Ft2, ..."""
+    from fmpy import read_model_description
+    names = {v.name for v in read_model_description(str(path)).modelVariables
+             if v.causality == "input"}
+    count = 0
+    while f"Ft{count + 1}" in names:
+        count += 1
+    return count
+
+
+def fmu_folder(tires=DEFAULT_TIRES):
+    """Where the FMUs of a run with ``tires`` tires live when no folder is
+    given: DEFAULT_DIR for one vehicle, DEFAULT_DIR/tires<N> for a convoy's
+    4 N (its own Pavement.fmu, so that runs of one vehicle and of a convoy do
+    not rebuild each other's)."""
+    return DEFAULT_DIR if tires == DEFAULT_TIRES else DEFAULT_DIR / f"tires{tires}"
+
+
+def _stage(stage, script, package, tires=DEFAULT_TIRES):
+    """Copy what one FMU carries into ``stage``; returns (script, project dirs).
+    ``tires``: Pavement.fmu's tire ports (:func:`stage_tire_count`)."""
     (stage / "script").mkdir()
     lib = stage / "lib"
     (lib / "fmu_src").mkdir(parents=True)
@@ -80,6 +116,8 @@ def _stage(stage, script, package):
     for name in ("vrcommon", package):
         shutil.copytree(ROOT / name, lib / name, ignore=_IGNORE)
     shutil.copy2(ROOT / "fmu_src" / script, stage / "script" / script)
+    if tires != DEFAULT_TIRES:
+        stage_tire_count(stage / "script" / script, tires)
     return stage / "script" / script, [lib / "fmu_src", lib / "vrcommon", lib / package]
 
 
@@ -167,10 +205,11 @@ def _install_loader(fmu, name, loader, record, resources=()):
     rewritten.replace(fmu)
 
 
-def build_fmu(name, out_dir=DEFAULT_DIR, resources=()):
+def build_fmu(name, out_dir=DEFAULT_DIR, resources=(), tires=DEFAULT_TIRES):
     """Build one FMU (``name`` in FMUS) into out_dir; returns its path.
     ``resources``: (file, name inside the FMU's resources folder) pairs it
-    carries besides its code.
+    carries besides its code; ``tires``: Pavement.fmu's tire ports (4 per
+    vehicle).
 
     The archive is made in a private temporary file and renamed into place,
     so a reader never sees a half-written FMU."""
@@ -187,7 +226,8 @@ def build_fmu(name, out_dir=DEFAULT_DIR, resources=()):
         tmp = Path(tmp)
         stage = tmp / "stage"
         stage.mkdir()
-        script_file, project = _stage(stage, script, package)
+        script_file, project = _stage(stage, script, package,
+                                      tires if name == "Pavement" else DEFAULT_TIRES)
         try:
             built = Path(FmuBuilder.build_FMU(script_file, dest=tmp / f"{name}.fmu",
                                               project_files=project,
@@ -231,12 +271,13 @@ def road_resources(pavement):
     return ((path, f"roads/{path.name}"),)
 
 
-def build_fmus(out_dir=DEFAULT_DIR, pavement=None):
+def build_fmus(out_dir=DEFAULT_DIR, pavement=None, tires=DEFAULT_TIRES):
     """Build Vehicle.fmu and Pavement.fmu into out_dir; returns (vehicle,
     pavement). ``pavement`` (PavementParams, optional): its road file goes
-    into Pavement.fmu's resources (:func:`road_resources`)."""
+    into Pavement.fmu's resources (:func:`road_resources`); ``tires``: its
+    tire ports (4 per vehicle of the configuration)."""
     return tuple(build_fmu(name, out_dir, road_resources(pavement) if name == "Pavement"
-                           else ()) for name in FMUS)
+                           else (), tires) for name in FMUS)
 
 
 def _sources(name):
@@ -285,17 +326,20 @@ def _needs_build(path, name):
     return False
 
 
-def ensure_fmus(out_dir=None):
-    """(vehicle, pavement) paths in out_dir (default DEFAULT_DIR), each built
-    when missing, older than any of the files it carries, or not a valid FMU
-    of ours (it is then replaced).
+def ensure_fmus(out_dir=None, tires=DEFAULT_TIRES):
+    """(vehicle, pavement) paths in out_dir (default :func:`fmu_folder` of
+    ``tires``), each built when missing, older than any of the files it
+    carries, or not a valid FMU of ours (it is then replaced); Pavement.fmu
+    with ``tires`` tire ports. A Pavement.fmu that is up to date but has
+    another number of ports is not replaced (it may be a user's build): a
+    ConfigError says how to build the right one.
 
     Concurrent callers on one folder take turns on an exclusive lock on
     out_dir/.vrcosim-build.lock: the first builds, the others then find the
     fresh FMUs and use them. A caller that cannot create the lock file (a
     read-only folder of prebuilt FMUs) checks without it; it only needs the
     lock if it has to build, and then the build fails on the folder anyway."""
-    out_dir = Path(DEFAULT_DIR if out_dir is None else out_dir)
+    out_dir = Path(fmu_folder(tires) if out_dir is None else out_dir)
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
         lock = open(out_dir / LOCK_FILE, "a")
@@ -309,7 +353,12 @@ def ensure_fmus(out_dir=None):
         for name in FMUS:
             path = out_dir / f"{name}.fmu"
             if _needs_build(path, name):
-                path = build_fmu(name, out_dir)
+                path = build_fmu(name, out_dir, tires=tires)
+            elif name == "Pavement" and tire_ports(path) != tires:
+                raise ConfigError(
+                    f"{path} has {tire_ports(path)} tire ports, the configuration's "
+                    f"{tires // 4} vehicle(s) need {tires}: build it with `vrcosim build "
+                    f"--config FILE --out DIR` and run with --fmu-dir DIR")
             paths.append(path)
         return tuple(paths)
     finally:
