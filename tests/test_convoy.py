@@ -255,3 +255,39 @@ def test_a_pavement_fmu_with_other_tire_ports_is_refused(fmu_dir, tmp_path, caps
     assert main(["run", "--config", str(config), "--fmu-dir", str(fmu_dir)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "has 4 tire ports" in err[0] and "need 8" in err[0], err
+
+
+@pytest.mark.fmu
+def test_the_ssp_export_carries_a_convoy(tmp_path_factory):
+    """The SSP archive of two vehicles: one Vehicle.fmu for both instances,
+    the eight-port Pavement.fmu, a parameter set per instance and every
+    connection; fmpy's SSP loop runs it as our Jacobi master started as fmpy
+    starts (its connectors at 0), and the start from the exported inputs
+    is the start-up loop's, bit for bit."""
+    import zipfile
+    from fmpy.ssp.ssd import read_ssd
+    from master.cosim import run_cosim
+    from master.coupling import convoy_connections
+    from master.export import toolchains
+    from master.export.build import build_fmus
+    fmu_dir = tmp_path_factory.mktemp("convoy-ssp-fmus")
+    build_fmus(fmu_dir, tires=8)
+    config = convoy_config([280.0, 260.0], NM=40, NN=8, preroll=0.5, duration=0.05, run_in=0.0)
+    ssp = toolchains.export_ssp(tmp_path_factory.mktemp("ssp") / "Convoy.ssp", config,
+                                fmu_dir=fmu_dir)
+    with zipfile.ZipFile(ssp) as zf:
+        assert set(zf.namelist()) == {"SystemStructure.ssd", "resources/Vehicle.fmu",
+                                      "resources/Pavement.fmu", "resources/Vehicle1.ssv",
+                                      "resources/Vehicle2.ssv", "resources/Pavement.ssv"}
+    ssd = read_ssd(str(ssp), validate=True)
+    assert {(c.startElement, c.startConnector, c.endElement, c.endConnector)
+            for c in ssd.system.connections} == {(c.source, c.output, c.target, c.input)
+                                                 for c in convoy_connections(2)}
+    rows = toolchains.simulate_ssp_fmpy(ssp)
+    same_start, _ = run_cosim(config, "jacobi", None, 0, fmu_dir=fmu_dir, start="fmpy-ssp")
+    diff = toolchains.max_relative_difference(rows, same_start)
+    assert max(diff.values()) <= 1e-9, max(diff, key=diff.get)
+    loop, _ = run_cosim(config, "jacobi", None, 0, fmu_dir=fmu_dir)
+    generic, _ = run_cosim(config, "jacobi", None, 0, fmu_dir=fmu_dir, start="generic")
+    for name in loop.dtype.names:
+        np.testing.assert_array_equal(generic[name], loop[name], err_msg=name)

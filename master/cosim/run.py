@@ -83,35 +83,48 @@ def start_inputs(config, vehicle_values=None):
     """The inputs the FMUs hold when the start-up loop of :func:`initialize`
     ends, computed with the plain models (the same calls in the same order as
     the FMUs make in the loop, so the same numbers): {"vehicle": {zc1..,
-    vzc1..}, "pavement": {Ft1.., xt1.., yt1.., vxt1..}}. An FMU whose inputs
-    start at these values starts consistently without any exchange in
-    initialization mode. ``vehicle_values``: fmu_parameters(config)[0]
-    (computed when omitted)."""
+    vzc1..}, "pavement": {Ft1.., xt1.., yt1.., vxt1..}} (a convoy: one entry
+    per vehicle slave, master.coupling.vehicle_slaves, and the pavement's
+    4 N ports). An FMU whose inputs start at these values starts
+    consistently without any exchange in initialization mode.
+    ``vehicle_values``: fmu_parameters(config)[0], or a list of them, one
+    per vehicle (convoy_parameters(config)[0]; computed when omitted)."""
     if vehicle_values is None:
-        vehicle_values = fmu_parameters(config)[0]
-    vehicle, pavement = Vehicle(config.vehicle), Pavement(config.pavement)
-    x, y, vx = vehicle.contact_positions(0.0)
-    z = v = None
-    if not vehicle_values["start_at_rest"]:
-        z = np.array([vehicle_values[n] for n in VEHICLE_START])
-        v = np.array([vehicle_values[n] for n in VEHICLE_START_RATE])
+        vehicle_values = convoy_parameters(config)[0]
+    if isinstance(vehicle_values, dict):
+        vehicle_values = [vehicle_values]
+    vehicles = [Vehicle(p) for p in config.vehicles]
+    tires = 4 * len(vehicles)
+    pavement = Pavement(config.pavement, tires=tires)
+    x, y, vx = (np.concatenate(c) for c in zip(*(v.contact_positions(0.0) for v in vehicles)))
+    states = []
+    for values in vehicle_values:
+        if values["start_at_rest"]:
+            states.append((None, None))
+        else:
+            states.append((np.array([values[n] for n in VEHICLE_START]),
+                           np.array([values[n] for n in VEHICLE_START_RATE])))
+    parts = [slice(4 * k, 4 * k + 4) for k in range(len(vehicles))]
     last = {}
 
     def vehicle_forces(zc, vzc):
-        last["vehicle"] = np.concatenate([zc, vzc])
-        return vehicle.output_forces(vehicle.start(zc, vzc, z, v))
+        last["vehicles"] = [np.concatenate([zc[part], vzc[part]]) for part in parts]
+        return np.concatenate([vehicle.output_forces(vehicle.start(zc[part], vzc[part], z, v))
+                               for vehicle, part, (z, v) in zip(vehicles, parts, states)])
 
     def pavement_surface(force):
-        force = np.zeros(4) if force is None else np.asarray(force, dtype=float)
+        force = np.zeros(tires) if force is None else np.asarray(force, dtype=float)
         last["pavement"] = force
         pavement.start(force, x, y)
         zc, vzc, _ = pavement.contact(x, y, vx, force)
         return zc, vzc
 
     consistent_start(vehicle_forces, pavement_surface)
-    return {"vehicle": dict(zip(PAVEMENT_TO_VEHICLE, map(float, last["vehicle"]))),
-            "pavement": dict(zip(FORCES + POSITIONS,
-                                 map(float, np.concatenate([last["pavement"], x, y, vx]))))}
+    out = {name: dict(zip(PAVEMENT_TO_VEHICLE, map(float, values)))
+           for name, values in zip(vehicle_slaves(len(vehicles)), last["vehicles"])}
+    ports = [f"{n}{i}" for n in ("Ft", "xt", "yt", "vxt") for i in range(1, tires + 1)]
+    out["pavement"] = dict(zip(ports, map(float, np.concatenate([last["pavement"], x, y, vx]))))
+    return out
 
 
 START_MODES = ("loop", "generic", "fmpy-ssp")
@@ -264,9 +277,6 @@ def run_cosim(config, algorithm="jacobi", step=None, extrapolation=None, fmu_dir
     if start not in START_MODES:
         raise ParameterError(f"unknown start {start!r} (known: {', '.join(START_MODES)})")
     vehicles = len(config.vehicles)
-    if vehicles > 1 and start != "loop":
-        raise ParameterError(f"start {start!r} is for one vehicle; a convoy starts by the "
-                             "start-up loop (start 'loop')")
     from ..export.build import ensure_fmus
     # a build on demand is not part of the run's wall time
     paths = ensure_fmus(fmu_dir, tires=4 * vehicles)
@@ -274,7 +284,7 @@ def run_cosim(config, algorithm="jacobi", step=None, extrapolation=None, fmu_dir
     observer = (observer if observer is not None
                 else RecordingObserver(steps + 1, sink, progress, vehicles))
     values = convoy_parameters(config)
-    inputs = None if start == "loop" else start_inputs(config, values[0][0])
+    inputs = None if start == "loop" else start_inputs(config, values[0])
     connections, bonds = convoy_connections(vehicles), convoy_bonds(vehicles)
     max_iterations = 1
     with recorded_run(observer, progress):

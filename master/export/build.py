@@ -353,7 +353,9 @@ def ensure_fmus(out_dir=None, tires=DEFAULT_TIRES):
         for name in FMUS:
             path = out_dir / f"{name}.fmu"
             if _needs_build(path, name):
-                path = build_fmu(name, out_dir, tires=tires)
+                # one vehicle: the call as it always was
+                path = (build_fmu(name, out_dir) if tires == DEFAULT_TIRES
+                        else build_fmu(name, out_dir, tires=tires))
             elif name == "Pavement" and tire_ports(path) != tires:
                 raise ConfigError(
                     f"{path} has {tire_ports(path)} tire ports, the configuration's "

@@ -41,9 +41,9 @@ from xml.etree import ElementTree as ET
 import numpy as np
 
 from vrcommon.errors import ParameterError, SimulationError, VrcosimError
-from ..coupling import CONNECTIONS
-from ..cosim.observers import COLUMN_SOURCE
-from ..results import COLUMNS, DTYPE
+from ..coupling import CONNECTIONS, convoy_connections, vehicle_slaves
+from ..cosim.observers import COLUMN_SOURCE, column_sources
+from ..results import COLUMNS, DTYPE, result_columns, result_dtype
 
 NAME = "Coupled"
 COMPONENTS = {"vehicle": "Vehicle", "pavement": "Pavement"}     # instance -> FMU stem
@@ -55,6 +55,40 @@ DEFAULT_CONTAINER = Path("build") / f"{NAME}.fmu"
 PARAMETER_SET = NAME
 #: recorded columns (master.results.COLUMNS) by the component that outputs them
 OBSERVED = {src: [c for c in COLUMNS[1:] if COLUMN_SOURCE[c] == src] for src in COMPONENTS}
+
+
+def components(vehicles=1):
+    """{instance: FMU stem} of a system of ``vehicles`` Vehicle.fmu instances
+    (master.coupling.vehicle_slaves) and one Pavement.fmu (COMPONENTS for one)."""
+    if vehicles == 1:
+        return COMPONENTS
+    return dict({name: "Vehicle" for name in vehicle_slaves(vehicles)}, pavement="Pavement")
+
+
+def observed(vehicles=1):
+    """{instance: [output, ...]} that the recorded columns come from
+    (master.cosim.observers.column_sources; OBSERVED for one vehicle)."""
+    if vehicles == 1:
+        return OBSERVED
+    out = {name: [] for name in components(vehicles)}
+    for source, output in column_sources(vehicles):
+        out[source].append(output)
+    return out
+
+
+def parameter_file(instance):
+    """The SSV of a component in the archive's resources: Vehicle.ssv,
+    Pavement.ssv; Vehicle1.ssv, Vehicle2.ssv, ... for a convoy."""
+    return f"{instance[0].upper()}{instance[1:]}.ssv"
+
+
+def ssp_vehicles(ssp):
+    """The vehicles of the system in the SSP archive ``ssp`` (its components
+    other than the pavement)."""
+    with zipfile.ZipFile(ssp) as zf:
+        root = ET.fromstring(zf.read("SystemStructure.ssd"))
+    return sum(1 for c in root.iterfind("ssd:System/ssd:Elements/ssd:Component", NS)
+               if c.get("name") != "pavement")
 
 NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
@@ -75,6 +109,15 @@ def _q(tag):
 
 
 # -- what the exports carry ---------------------------------------------------------
+def one_vehicle(config, what):
+    """Refuse a convoy for ``what``, which couples one Vehicle.fmu: a
+    ParameterError naming it (the SSP export and fmpy's SSP run carry a
+    convoy)."""
+    if len(config.vehicles) > 1:
+        raise ParameterError(f"{what} is for one vehicle, the configuration has "
+                             f"{len(config.vehicles)}: export a convoy with export-ssp")
+
+
 def _config_and_step(config, step):
     from ..config import load_config
     config = load_config() if config is None else config
@@ -89,17 +132,20 @@ def _config_and_step(config, step):
 
 def fmu_values(config):
     """{"vehicle": {name: value}, "pavement": {...}}: every FMU parameter
-    (master.cosim.run.fmu_parameters) and the start values of the inputs
-    (master.cosim.run.start_inputs)."""
-    from ..cosim.run import fmu_parameters, start_inputs
-    vehicle, pavement = fmu_parameters(config)
+    (master.cosim.run.convoy_parameters) and the start values of the inputs
+    (master.cosim.run.start_inputs); a convoy: one entry per vehicle
+    instance (master.coupling.vehicle_slaves)."""
+    from ..cosim.run import convoy_parameters, start_inputs
+    vehicles, pavement = convoy_parameters(config)
     try:
-        inputs = start_inputs(config, vehicle)
+        inputs = start_inputs(config, vehicles)
     except MemoryError as exc:
         raise ParameterError(f"parameters NM={config.pavement.NM}, NN={config.pavement.NN}: "
                              f"the plate does not fit in memory ({exc})") from None
-    return {"vehicle": {**vehicle, **inputs["vehicle"]},
-            "pavement": {**pavement, **inputs["pavement"]}}
+    out = {name: {**values, **inputs[name]}
+           for name, values in zip(vehicle_slaves(len(vehicles)), vehicles)}
+    out["pavement"] = {**pavement, **inputs["pavement"]}
+    return out
 
 
 def _literal(value, kind):
@@ -112,11 +158,15 @@ def _literal(value, kind):
     return repr(float(value))          # shortest text that reads back to the same double
 
 
-def _fmus(fmu_dir):
+def _fmus(fmu_dir, vehicles=1):
+    """{instance: (path, model description)} of the FMUs of ``vehicles``
+    vehicles (a convoy's instances share Vehicle.fmu)."""
     from fmpy import read_model_description
     from .build import ensure_fmus
-    paths = dict(zip(COMPONENTS, ensure_fmus(fmu_dir)))
-    return {name: (Path(path), read_model_description(str(path))) for name, path in paths.items()}
+    paths = dict(zip(("Vehicle", "Pavement"), ensure_fmus(fmu_dir, tires=4 * vehicles)))
+    described = {stem: (Path(path), read_model_description(str(path)))
+                 for stem, path in paths.items()}
+    return {name: described[stem] for name, stem in components(vehicles).items()}
 
 
 def _variables(md):
@@ -140,9 +190,12 @@ def _ssd(fmus, config, step):
                            description="7-DOF truck on a double-layer viscoelastic plate "
                                        "(Li, Lu & Li 2011), vehicle-road-cosim")
     elements = ET.SubElement(system, _q("ssd:Elements"))
-    connected = {(c.source, c.output) for c in CONNECTIONS}
+    vehicles = len(config.vehicles)
+    links = convoy_connections(vehicles)
+    recorded = observed(vehicles)
+    connected = {(c.source, c.output) for c in links}
     units = {}
-    for name, stem in COMPONENTS.items():
+    for name, stem in components(vehicles).items():
         path, md = fmus[name]
         unit_defs = {u.name: u for u in md.unitDefinitions}
         comp = ET.SubElement(elements, _q("ssd:Component"), name=name, source=f"resources/{stem}.fmu",
@@ -151,7 +204,7 @@ def _ssd(fmus, config, step):
         for v in md.modelVariables:
             # every input and parameter; the outputs that are connected or recorded
             wanted = (v.causality in ("input", "parameter") or v.causality == "output" and (
-                (name, v.name) in connected or v.name in OBSERVED[name]))
+                (name, v.name) in connected or v.name in recorded[name]))
             if not wanted:
                 continue
             conn = ET.SubElement(connectors, _q("ssd:Connector"), name=v.name, kind=v.causality)
@@ -161,9 +214,10 @@ def _ssd(fmus, config, step):
                 typed.set("unit", unit.name)
                 units[unit.name] = unit.baseUnit
         bindings = ET.SubElement(comp, _q("ssd:ParameterBindings"))
-        ET.SubElement(bindings, _q("ssd:ParameterBinding"), source=f"resources/{stem}.ssv")
+        ET.SubElement(bindings, _q("ssd:ParameterBinding"),
+                      source=f"resources/{parameter_file(name)}")
     connections = ET.SubElement(system, _q("ssd:Connections"))
-    for c in CONNECTIONS:
+    for c in links:
         ET.SubElement(connections, _q("ssd:Connection"), startElement=c.source,
                       startConnector=c.output, endElement=c.target, endConnector=c.input)
     _omsimulator_master(ET.SubElement(system, _q("ssd:Annotations")), step)
@@ -217,17 +271,20 @@ def export_ssp(out=DEFAULT_SSP, config=None, step=None, fmu_dir=None):
     path."""
     from fmpy.ssp.ssd import read_ssd
     config, step = _config_and_step(config, step)
-    fmus = _fmus(fmu_dir)
+    fmus = _fmus(fmu_dir, len(config.vehicles))
     values = fmu_values(config)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(out.name + ".tmp")
     with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
         zf.writestr("SystemStructure.ssd", _xml_bytes(_ssd(fmus, config, step)))
-        for name, stem in COMPONENTS.items():
+        written = set()
+        for name, stem in components(len(config.vehicles)).items():
             path, md = fmus[name]
-            zf.write(path, f"resources/{stem}.fmu")
-            zf.writestr(f"resources/{stem}.ssv",
+            if stem not in written:          # a convoy's vehicles share one Vehicle.fmu
+                zf.write(path, f"resources/{stem}.fmu")
+                written.add(stem)
+            zf.writestr(f"resources/{parameter_file(name)}",
                         _xml_bytes(_ssv(values[name], _variables(md))))
     try:
         read_ssd(str(tmp), validate=True)       # SSP 1.0 schemas of the SSD and the SSVs
@@ -289,10 +346,11 @@ def simulate_ssp_fmpy(ssp, stop_time=None, step=None):
     steps = int(round(stop_time / step))
     result = simulate_ssp(str(ssp), start_time=0.0, stop_time=(steps - 0.5) * step,
                           step_size=step, parameter_set=fmpy_parameter_set(ssp))
-    rows = _empty_rows(len(result))
+    vehicles = ssp_vehicles(ssp)
+    rows = np.zeros(len(result), dtype=result_dtype(vehicles))
     rows["time"] = step * np.arange(1, len(result) + 1)
-    for name in COLUMNS[1:]:
-        rows[name] = result[f"{COLUMN_SOURCE[name]}.{name}"]
+    for column, (source, output) in zip(result_columns(vehicles)[1:], column_sources(vehicles)):
+        rows[column] = result[f"{source}.{output}"]
     return rows
 
 
@@ -343,6 +401,8 @@ def run_libcosim(ssp=None, config=None, step=None, duration=None, fmu_dir=None,
     set as an initial value. Returns rows t_1 = H .. t_n. libcosim prints
     its log (FMU messages included) on the console from ``log_level`` up.
     """
+    if ssp is not None and ssp_vehicles(ssp) > 1:
+        raise ParameterError(f"{ssp} holds a convoy: libcosim's run here couples one vehicle")
     CosimExecution, CosimObserver, CosimLocalSlave, last_error = _libcosim()
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
     log_output_level(CosimLogLevel[log_level])
@@ -357,6 +417,7 @@ def run_libcosim(ssp=None, config=None, step=None, duration=None, fmu_dir=None,
         fmus = None
     else:
         config, step = _config_and_step(config, step)
+        one_vehicle(config, "libcosim from a configuration")
         duration = config.simulation.duration if duration is None else float(duration)
         execution = CosimExecution.from_step_size(_nanoseconds(step))
         fmus = _fmus(fmu_dir)
@@ -582,6 +643,7 @@ def export_container(out=DEFAULT_CONTAINER, config=None, step=None, fmu_dir=None
     from fmpy.validation import validate_fmu
 
     config, step = _config_and_step(config, step)
+    one_vehicle(config, "export-container")
     fmus = _fmus(fmu_dir)
     values = fmu_values(config)
     components = {name: Component(name=name, filename=fmus[name][0], modelDescription=fmus[name][1])
@@ -682,9 +744,11 @@ def max_relative_difference(rows, reference, floor=1e-12):
     if common.size == 0:
         raise ValueError("no common times")
     out = {}
-    for name in COLUMNS[1:]:
+    for name in reference.dtype.names[1:]:
         a, b = rows[name][i], reference[name][j]
-        scale = max(max(np.abs(reference[n][j]).max() for n in SHARED_SCALE.get(name, (name,))),
-                    floor)
+        # a convoy's vehicle k: theta_k and phi_k share theirs
+        stem, _, index = name.partition("_")
+        shared = [n + (f"_{index}" if index else "") for n in SHARED_SCALE.get(stem, (stem,))]
+        scale = max(max(np.abs(reference[n][j]).max() for n in shared), floor)
         out[name] = float(np.abs(a - b).max() / scale)
     return out
