@@ -37,7 +37,10 @@ def read_histories(path):
     try:
         with open(path, newline="") as fh:
             header = fh.readline().strip().split(",")
-            missing = [name for name in REQUIRED if name not in header]
+            # a convoy's file (master.results.result_columns): ab_1, ab_2, ...
+            required = [("ab_1" if name == "ab" and "ab_1" in header else name)
+                        for name in REQUIRED]
+            missing = [name for name in required if name not in header]
             if missing:
                 raise ConfigError(f"{path}: not a vrcosim result CSV (no column "
                                   f"{', '.join(missing)}; expected the header of "
@@ -69,10 +72,10 @@ def plot_histories(paths, out):
     histories = [(Path(p), read_histories(p)) for p in paths]
     fig = Figure(figsize=(10, 8), layout="constrained")
     axes = fig.subplots(len(PANELS), 1, sharex=True)
-    colours = [f"C{k}" for k in range(len(TIRES))]
     for ax, (names, scale, label) in zip(axes, PANELS):
         for (path, data), style in zip(histories, STYLES * len(histories)):
-            for name, colour in zip(names, colours):
+            colours = [f"C{k}" for k in range(len(data))]
+            for name, colour in zip(panel_columns(names, data), colours):
                 what = f"{name}, {path.name}" if len(histories) > 1 else name
                 ax.plot(data["time"], data[name] * scale, style, color=colour, lw=1.0,
                         label=what)
@@ -82,6 +85,18 @@ def plot_histories(paths, out):
     axes[-1].set_xlabel("time (s)")
     fig.suptitle(" vs ".join(path.name for path, _ in histories))
     return _save(fig, out)
+
+
+def panel_columns(names, data):
+    """The columns of a panel in a file's ``data``: ``names`` (one vehicle's),
+    or for a convoy's file every vehicle's (ab_1, ab_2, ...) and every tire's
+    (Ft1 .. Ft<4 N>)."""
+    if names[0] in data and f"{names[0].rstrip('1234')}5" not in data:
+        return names
+    stem = names[0].rstrip("1234")
+    if stem == "ab":
+        return [c for c in data if c.startswith("ab_")]
+    return [c for c in data if c.startswith(stem) and c[len(stem):].isdigit()]
 
 
 def plot_road(params, x, tracks, out):
