@@ -529,10 +529,12 @@ def build_parser():
     p = sub.add_parser("build", help="build Vehicle.fmu and Pavement.fmu")
     # the folder run and compare look in, wherever vrcosim is started
     p.add_argument("--out", default=None, metavar="DIR",
-                   help="default: the checkout's build/fmus (master/export/build.py DEFAULT_DIR)")
+                   help="default: the checkout's build/fmus (master/export/build.py "
+                        "DEFAULT_DIR; a convoy's build/fmus/tires<4N>)")
     p.add_argument("--config", metavar="FILE.toml",
                    help="with road = 2 (file): Pavement.fmu carries road_file in "
-                        "resources/roads/")
+                        "resources/roads/; with a [[vehicle]] array of N vehicles it has "
+                        "4 N tire ports")
     p.add_argument("--set", dest="overrides", action="append", default=[],
                    metavar="NAME=VALUE", help="as for reference (road, road_file)")
 
