@@ -115,10 +115,17 @@ def _stage(stage, script, package, tires=DEFAULT_TIRES):
         shutil.copy2(ROOT / "fmu_src" / name, lib / "fmu_src" / name)
     for name in ("vrcommon", package):
         shutil.copytree(ROOT / name, lib / name, ignore=_IGNORE)
-    shutil.copy2(ROOT / "fmu_src" / script, stage / "script" / script)
+    staged = stage / "script" / script
     if tires != DEFAULT_TIRES:
-        stage_tire_count(stage / "script" / script, tires)
-    return stage / "script" / script, [lib / "fmu_src", lib / "vrcommon", lib / package]
+        # a module name of its own (pavement_slave_tires8): the FMU's Python
+        # imports the script by its name, and a process that has loaded one
+        # Pavement.fmu would otherwise give the next, of other ports, that
+        # one's class from sys.modules
+        staged = staged.with_name(f"{staged.stem}_tires{tires}.py")
+    shutil.copy2(ROOT / "fmu_src" / script, staged)
+    if tires != DEFAULT_TIRES:
+        stage_tire_count(staged, tires)
+    return staged, [lib / "fmu_src", lib / "vrcommon", lib / package]
 
 
 def python_environment(executable=None):
