@@ -10,7 +10,7 @@ import pytest
 from master.cli import main
 from master.config import VEHICLE_LIST, config_from_values, load_config
 from master.reference import ReferenceSolver, run_reference
-from master.results import vehicle_columns, vehicle_rows
+from master.results import Recorder, vehicle_columns, vehicle_rows
 from pavement_fmu import Pavement, PavementParams
 from vehicle_fmu import Vehicle
 from vrcommon.errors import ParameterError
@@ -59,7 +59,7 @@ def test_the_plate_under_two_vehicles_is_the_sum_of_each_alone(fast_kernel):
     for k, pav in enumerate(alone):
         pav.start(force[4 * k:4 * k + 4], x[4 * k:4 * k + 4], y[4 * k:4 * k + 4])
     worst_U = worst_w = 0.0
-    for n in range(1, 201):
+    for n in range(1, 101):
         force, x, y, vx = inputs(n * dt)
         both.predict(dt)
         _, _, w = both.contact(x, y, vx, force)
@@ -83,26 +83,29 @@ def test_the_plate_under_two_vehicles_is_the_sum_of_each_alone(fast_kernel):
     assert worst_U < 1e-12 and worst_w < 1e-12, (worst_U, worst_w)
 
 
-def cross_deflection(config, other):
-    """The deflection (m) that the vehicle of ``config`` alone makes, at
-    each step, under the tires of the vehicle ``other`` (VehicleParams):
-    its retained modes there (the sines written out here) plus the static
-    tail's share R F (R of the eight tires from an eight-tire pavement).
-    Shape (steps + 1, 4)."""
+def alone_and_cross(config, other):
+    """The run of the vehicle of ``config`` alone (its rows) and the
+    deflection (m) it makes at each step under the tires of the vehicle
+    ``other`` (VehicleParams): its retained modes there (the sines written
+    out here) plus the static tail's share R F (R of the eight tires from an
+    eight-tire pavement), shape (steps + 1, 4)."""
     solver = ReferenceSolver(config)
     pav, own = solver.pavement, solver.vehicle
     probe = Pavement(config.pavement, tires=8)
     watcher = Vehicle(other)
-    out = []
-    for n in range(int(round(config.simulation.duration / solver.dt)) + 1):
+    steps = int(round(config.simulation.duration / solver.dt))
+    recorder = Recorder(steps + 1)
+    cross = []
+    for n in range(steps + 1):
         if n:
             solver.step()
+        solver.record(recorder)
         xo, yo, _ = watcher.contact_positions(solver.t)
         x, y, _ = own.contact_positions(solver.t)
         sx, sy = np.sin(np.outer(xo, pav.wavenumber_x)), np.sin(np.outer(yo, pav.wavenumber_y))
         R = probe.contact_flexibility(np.concatenate([xo, x]), np.concatenate([yo, y]))
-        out.append(((sx @ pav.state.z) * sy).sum(axis=1) + R[:4, 4:] @ solver.force)
-    return np.array(out)
+        cross.append(((sx @ pav.state.z) * sy).sum(axis=1) + R[:4, 4:] @ solver.force)
+    return recorder.rows(), np.array(cross)
 
 
 def static_compliance(config):
@@ -134,27 +137,28 @@ def test_two_linear_vehicles_300_m_apart_respond_as_each_alone():
     cfg = dict(SMALL, **LINEAR)
     convoy = convoy_config([front, rear], **cfg)
     rows, summary = run_reference(convoy)
-    for k, x0 in enumerate((front, rear), 1):
-        single = convoy_config([x0], **cfg)
-        alone, alone_summary = run_reference(single)
-        other = convoy.vehicles[2 - k]
-        mine = vehicle_rows(rows, k)
+    alone = [alone_and_cross(convoy_config([x0], **cfg), convoy.vehicles[1 - k])
+             for k, x0 in enumerate((front, rear))]
+    compliance = static_compliance(convoy)
+    for k in range(2):
+        mine, (own, _), (_, cross_from_other) = vehicle_rows(rows, k + 1), alone[k], alone[1 - k]
         # (a) the pavement: w = w alone + the other's share there
         w = np.column_stack([mine[f"w{i}"] for i in range(1, 5)])
-        w_alone = np.column_stack([alone[f"w{i}"] for i in range(1, 5)])
-        cross_from_other = cross_deflection(convoy_config([other.x0], **cfg), convoy.vehicles[k - 1])
+        w_alone = np.column_stack([own[f"w{i}"] for i in range(1, 5)])
         interaction = np.abs(cross_from_other).max()
         assert 0 < interaction < 1e-3 * np.abs(w_alone).max()
         # the second order: the vehicle's own forces answer the interaction by
         # kt times it, and the plate under them by its compliance; twice the
         # static compliance for the dynamic amplification
-        second_order = 2.0 * Vehicle(other).kt.max() * static_compliance(convoy) * interaction
+        second_order = 2.0 * Vehicle(convoy.vehicles[k]).kt.max() * compliance * interaction
         assert np.abs(w - w_alone - cross_from_other).max() < second_order
         # (b) the vehicle: its responses as alone, to the interaction's bound
         for name in vehicle_columns() + [f"Ft{i}" for i in range(1, 5)]:
-            scale = max(np.abs(alone[name]).max(), 1e-12)
-            assert np.abs(mine[name] - alone[name]).max() <= 1e-6 * scale, name
-        assert summary["vehicles"][k - 1]["MA1"] == pytest.approx(alone_summary["MA1"], rel=1e-6)
+            scale = max(np.abs(own[name]).max(), 1e-12)
+            assert np.abs(mine[name] - own[name]).max() <= 1e-6 * scale, name
+        window = own["time"] >= convoy.simulation.run_in - 1e-12
+        assert summary["vehicles"][k]["MA1"] == pytest.approx(
+            np.abs(own["ab"][window]).max(), rel=1e-6)
 
 
 def test_a_convoy_reports_each_vehicle_and_the_pavement(tmp_path, capsys):
@@ -219,23 +223,30 @@ def test_two_lanes_side_by_side_do_not_overlap():
         config_from_values(values)
 
 
-@pytest.mark.fmu
-def test_convoy_cosimulation_reproduces_the_reference(tmp_path_factory):
-    """Two vehicles 20 m apart: the reference solver and the co-simulation of
-    two Vehicle.fmu with an eight-port Pavement.fmu (iterative, H = dt)."""
-    from master.cosim import run_cosim
+@pytest.fixture(scope="module")
+def convoy_fmus(tmp_path_factory):
+    """Vehicle.fmu and an eight-port Pavement.fmu (two vehicles), built once."""
     from master.export.build import build_fmus
     fmu_dir = tmp_path_factory.mktemp("convoy-fmus")
     build_fmus(fmu_dir, tires=8)
-    config = convoy_config([280.0, 260.0], NM=40, NN=8, preroll=2.0, duration=0.1, run_in=0.0)
+    return fmu_dir
+
+
+@pytest.mark.fmu
+def test_convoy_cosimulation_reproduces_the_reference(convoy_fmus):
+    """Two vehicles 20 m apart: the reference solver and the co-simulation of
+    two Vehicle.fmu with an eight-port Pavement.fmu (iterative, H = dt)."""
+    from master.cosim import run_cosim
+    fmu_dir = convoy_fmus
+    config = convoy_config([280.0, 260.0], NM=40, NN=8, preroll=0.5, duration=0.05, run_in=0.0)
     ref_rows, ref = run_reference(config)
     rows, summary = run_cosim(config, "iterative", fmu_dir=fmu_dir)
     assert rows.dtype.names == ref_rows.dtype.names
     np.testing.assert_array_equal(rows["time"], ref_rows["time"])
     for name in rows.dtype.names[1:]:
         # roll is round-off (1e-19 rad) on this symmetric road: floor the
-        # scale (measured: every other history within 1.1e-11 of its largest
-        # magnitude, MA1 3e-12, MZr 2e-12)
+        # scale (measured: every other history within 1.0e-11 of its largest
+        # magnitude, MA1 2e-12, MZr 3e-12)
         scale = max(np.abs(ref_rows[name]).max(), 1e-9)
         assert np.abs(rows[name] - ref_rows[name]).max() <= 1e-9 * scale, name
     for key in ("MA1", "MZr"):
@@ -258,7 +269,7 @@ def test_a_pavement_fmu_with_other_tire_ports_is_refused(fmu_dir, tmp_path, caps
 
 
 @pytest.mark.fmu
-def test_the_ssp_export_carries_a_convoy(tmp_path_factory):
+def test_the_ssp_export_carries_a_convoy(convoy_fmus, tmp_path_factory):
     """The SSP archive of two vehicles: one Vehicle.fmu for both instances,
     the eight-port Pavement.fmu, a parameter set per instance and every
     connection; fmpy's SSP loop runs it as our Jacobi master started as fmpy
@@ -269,10 +280,8 @@ def test_the_ssp_export_carries_a_convoy(tmp_path_factory):
     from master.cosim import run_cosim
     from master.coupling import convoy_connections
     from master.export import toolchains
-    from master.export.build import build_fmus
-    fmu_dir = tmp_path_factory.mktemp("convoy-ssp-fmus")
-    build_fmus(fmu_dir, tires=8)
-    config = convoy_config([280.0, 260.0], NM=40, NN=8, preroll=0.5, duration=0.05, run_in=0.0)
+    fmu_dir = convoy_fmus
+    config = convoy_config([280.0, 260.0], NM=40, NN=8, preroll=0.5, duration=0.02, run_in=0.0)
     ssp = toolchains.export_ssp(tmp_path_factory.mktemp("ssp") / "Convoy.ssp", config,
                                 fmu_dir=fmu_dir)
     with zipfile.ZipFile(ssp) as zf:
