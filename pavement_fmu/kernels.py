@@ -147,7 +147,7 @@ def laws_fingerprint():
 #: partial sums are read and written once per ROWS rows)
 ROWS = 4
 #: the rows of a pass's load factors (F_s sx_s, sy_s): one vehicle's tires,
-#: or the distinct wheel tracks of several (_load_by_track)
+#: or the distinct wheel tracks of several (load_by_track)
 LOAD_ROWS = 4
 #: slots of a mode in the interleaved state (NM, SLOTS, NN)
 U_, V_, S_, H_, X1_, X2_ = range(6)
@@ -254,7 +254,7 @@ if numba is not None:
                 acc[k, n] += (((c0 * y0[U_, n] + c1 * y1[U_, n]) + c2 * y2[U_, n])
                               + c3 * y3[U_, n])
                 acc[rates + k, n] += (((c0 * y0[V_, n] + c1 * y1[V_, n]) + c2 * y2[V_, n])
-                                  + c3 * y3[V_, n])
+                                      + c3 * y3[V_, n])
 
     @numba.njit(cache=True)
     def _reduce(T, syc, tire_x, nx, out):
