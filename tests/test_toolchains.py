@@ -357,3 +357,27 @@ def test_export_commands_refuse_bad_input_in_one_line(tmp_path, args, culprit):
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("vrcosim: error: ") and culprit in lines[0]
     assert not (tmp_path / "x.ssp").exists()
+
+
+def test_ecos_runs_a_convoy_as_our_jacobi(ecos, tmp_path_factory):
+    """A convoy's SSP (two Vehicle.fmu instances, an eight-port Pavement.fmu)
+    under ecos: its CSV's columns are each vehicle's and each tire port's
+    (read by the convoy's column sources, not the single vehicle's), and
+    they are our Jacobi's to the CSV's six decimals."""
+    from master.config import VEHICLE_LIST, config_from_values
+    from master.export.build import build_fmus
+    fmu_dir = tmp_path_factory.mktemp("convoy-fmus")
+    build_fmus(fmu_dir, tires=8)
+    values = load_config(overrides=SHORT).flat()
+    values[VEHICLE_LIST] = [dict(x0=280.0), dict(x0=260.0)]
+    config = config_from_values(values)
+    ssp = toolchains.export_ssp(tmp_path_factory.mktemp("ssp") / "Convoy.ssp", config,
+                                fmu_dir=fmu_dir)
+    rows = toolchains.run_ecos(ssp, env=ECOS_ENV, executable=ecos, timeout=HANG_TIMEOUT_S)
+    ours, _ = run_cosim(config, "jacobi", None, 0, fmu_dir=fmu_dir)
+    assert rows.dtype.names == ours.dtype.names and len(rows) == len(ours)
+    for name in ("ab_1", "ab_2", "Ft1", "Ft5", "w8"):
+        scale = np.abs(ours[name]).max()
+        np.testing.assert_allclose(rows[name], ours[name], rtol=0,
+                                   atol=ECOS_CSV_ATOL + ECOS_RTOL * scale, err_msg=name)
+    assert np.abs(ours["Ft1"] - ours["Ft5"]).max() > 1e3 * ECOS_CSV_ATOL   # two vehicles

@@ -544,16 +544,18 @@ def read_ecos_columns(path):
     return columns
 
 
-def read_ecos_csv(path, step):
-    """Rows (master.results columns) from ecos's CSV: one per iteration from
-    the one written after initialization (t = 0), the time iteration * step
-    (ecos prints it with six significant digits only)."""
+def read_ecos_csv(path, step, vehicles=1):
+    """Rows (master.results columns of ``vehicles`` vehicles) from ecos's
+    CSV: one per iteration from the one written after initialization
+    (t = 0), the time iteration * step (ecos prints it with six significant
+    digits only)."""
     columns = read_ecos_columns(path)
-    rows = _empty_rows(len(columns.get("iterations", ())))
+    rows = np.zeros(len(columns.get("iterations", ())), dtype=result_dtype(vehicles))
     if len(rows):
         rows["time"] = columns["iterations"] * step
-        for name in COLUMNS[1:]:
-            rows[name] = columns[f"{COLUMN_SOURCE[name]}.{name}"]
+        for column, (source, output) in zip(result_columns(vehicles)[1:],
+                                            column_sources(vehicles)):
+            rows[column] = columns[f"{source}.{output}"]
     return rows
 
 
@@ -603,7 +605,8 @@ def run_ecos(ssp, stop_time=None, step=None, env=None, executable=None, timeout=
         proc = _run_ecos_binary(executable, ecos_arguments(ssp, step, steps), cwd=tmp,
                                 env=environment, timeout=timeout)
         csv_path = Path(tmp) / f"{ssp.stem}.csv"
-        rows = read_ecos_csv(csv_path, step) if csv_path.exists() else _empty_rows(0)
+        rows = (read_ecos_csv(csv_path, step, ssp_vehicles(ssp)) if csv_path.exists()
+                else np.zeros(0, dtype=result_dtype(ssp_vehicles(ssp))))
         if csv_dir is not None and csv_path.exists():
             shutil.copy(csv_path, Path(csv_dir) / csv_path.name)
     if proc.returncode != 0 or len(rows) != steps + 1:
