@@ -77,8 +77,9 @@ def _add_adaptive_args(p):
                    help="choose H at every step from a local error estimate kept below TOL "
                         "(relative; --step is then the first H)")
     p.add_argument("--estimator", choices=ESTIMATORS,
-                   help="with --adaptive: step doubling with rollback (richardson, default) "
-                        "or the power-bond energy residual (energy, no rollback)")
+                   help="with --adaptive: step doubling with rollback (richardson, default), "
+                        "the power-bond energy residual (energy, no rollback) or the input "
+                        "defect (defect: no extra step, rollback)")
     p.add_argument("--step-min", type=float, metavar="H",
                    help="with --adaptive: smallest H (s), a multiple of dt (default dt)")
     p.add_argument("--step-max", type=float, metavar="H",
@@ -314,14 +315,20 @@ def cmd_verify(args):
     tolerances = _number_list("--tolerances", args.tolerances, float, "1e-2,1e-3")
     if not all(t > 0 for t in tolerances):
         raise ParameterError(f"--tolerances {args.tolerances!r}: each tolerance must be > 0")
-    estimators = ("richardson", "energy") if args.estimator is None else (args.estimator,)
+    from .cosim.adaptive import ESTIMATORS
+    estimators = ESTIMATORS if args.estimator is None else (args.estimator,)
+    if args.extrapolation is not None and not (args.adaptive or args.work_precision):
+        raise ParameterError("--extrapolation sets the adaptive runs' scheme: it needs "
+                             "--adaptive or --work-precision")
+    scheme = (v.ADAPTIVE_SCHEME if args.extrapolation is None
+              else (v.ADAPTIVE_SCHEME[0], args.extrapolation))
     if args.work_precision:
         # checked before the study, which takes many runs
         folder = _output_folder(args.out or "work-precision", "--work-precision writes "
                                 "work_precision.csv, .md and .png")
     say = None if args.json else lambda text: print(f"  {text}", file=sys.stderr, flush=True)
     if args.adaptive:
-        result = v.verify_adaptive(config, tolerances, estimators, fmu_dir=args.fmu_dir,
+        result = v.verify_adaptive(config, tolerances, estimators, scheme, fmu_dir=args.fmu_dir,
                                    progress=say and (lambda e: say(
                                        f"adaptive {e['estimator']} TOL {e['tolerance']:g}: "
                                        f"estimate {e['estimate']:.2e}, true ab "
@@ -329,7 +336,8 @@ def cmd_verify(args):
         print(v.format_adaptive_table(result))
     elif args.work_precision:
         result = v.work_precision(config, multiples, tolerances=tolerances,
-                                  estimators=estimators, fmu_dir=args.fmu_dir,
+                                  estimators=estimators, adaptive_scheme=scheme,
+                                  fmu_dir=args.fmu_dir,
                                   progress=say and (lambda r: say(
                                       f"{r['method']} ext {r['extrapolation']} "
                                       f"H={r['H_s']} TOL={r['tolerance']}: error "
@@ -515,7 +523,11 @@ def build_parser():
                    help="with --adaptive or --work-precision (default 1e-2,1e-3,1e-4,1e-5)")
     from .cosim.adaptive import ESTIMATORS
     p.add_argument("--estimator", choices=ESTIMATORS,
-                   help="with --adaptive or --work-precision: only this one (default both)")
+                   help="with --adaptive or --work-precision: only this one (default all)")
+    from .cosim.algorithms import EXTRAPOLATION_WEIGHTS
+    p.add_argument("--extrapolation", type=int, choices=list(EXTRAPOLATION_WEIGHTS),
+                   help="with --adaptive or --work-precision: the adaptive runs' Jacobi "
+                        "extrapolation order (default 1)")
     p.add_argument("--out", metavar="DIR",
                    help="--work-precision: folder of work_precision.csv, .md, .png "
                         "(default work-precision)")

@@ -183,6 +183,9 @@ def test_exact_slaves_reproduce_the_exact_solution_when_iterated():
     ("energy", JacobiAlgorithm, 1, (1e-2, 1e-3, 1e-4)),
     ("energy", JacobiAlgorithm, 2, (1e-2, 1e-3, 1e-4)),
     ("energy", GaussSeidelAlgorithm, 1, (1e-2, 1e-3, 1e-4)),
+    ("defect", JacobiAlgorithm, 1, (1e-2, 1e-3)),
+    ("defect", JacobiAlgorithm, 2, (1e-2, 1e-3, 1e-4)),
+    ("defect", GaussSeidelAlgorithm, 1, (1e-2, 1e-3)),
 ])
 def test_global_error_falls_with_the_tolerance(estimator, cls, extrapolation, tolerances):
     """The achieved error against the exact solution, at each tolerance
@@ -237,6 +240,92 @@ def test_richardson_estimate_tracks_the_true_local_error():
     assert ratios.min() > 0.1 and ratios.max() < 10, (ratios.min(), ratios.max())
 
 
+def local_truth(slaves, alg, on_report):
+    """Wrap alg.do_step: for every step, on_report(report, start state,
+    exact outputs (x1, v1, F, x2) at the step's end from that state: the
+    matrix exponential of the whole system)."""
+    original = alg.do_step
+
+    def step():
+        state, ticks = state_of(slaves), alg.ticks
+        report = original()
+        on_report(report, outputs_of_state(expm(A_FULL * (alg.ticks - ticks) * TICK) @ state))
+        return report
+
+    alg.do_step = step
+
+
+@pytest.mark.parametrize("extrapolation", [1, 2])
+def test_input_defect_tracks_the_true_local_error(extrapolation):
+    """Per accepted step: the defect estimate against the true local error
+    of the inputs the master set for the step's end (u_pred against the
+    exact flow of the whole system from the state the step started in) and
+    against that of the outputs read there."""
+    slaves, alg = adaptive(1e-3, JacobiAlgorithm, "defect", extrapolation)
+    inputs, outputs = [], []
+    # positions in (x1, v1, F, x2) of A's input F and B's inputs x1, v1
+    source = {"A": [2], "B": [0, 1]}
+
+    def check(report, truth):
+        if alg.ticks <= 10:
+            return
+        scale = np.concatenate([alg.defect.scale[n] for n in ("A", "B")])
+        applied = np.concatenate([alg.base.applied[n] for n in ("A", "B")])
+        exact = np.concatenate([truth[source[n]] for n in ("A", "B")])
+        inputs.append(float(np.max(np.abs(applied - exact) / scale)) / report.estimate)
+        read = np.concatenate([report.points[-1].latest[n].values for n in ("A", "B")])
+        outputs.append(float(np.max(np.abs(read - truth) / np.abs(truth).max()))
+                       / report.estimate)
+
+    local_truth(slaves, alg, check)
+    run_to_end(alg)
+    inputs, outputs = np.array(inputs), np.array(outputs)
+    assert len(inputs) > 20
+    # the inputs' error: within a factor 2 at every step (the defect is the
+    # extrapolation's error less the step's own error in the output read;
+    # measured 0.89-1.86), to 5 % at half of them (p = 1) or within 1.4
+    assert inputs.min() > 0.5 and inputs.max() < 2, (inputs.min(), inputs.max())
+    assert np.median(inputs) == pytest.approx(1.0, rel=0.05 if extrapolation == 1 else 0.4)
+    if extrapolation == 1:
+        # the outputs' error (F by feedthrough of x1, v1): within 3 at 90 %
+        # of the steps (measured 91 %). With p = 2 only at half of them:
+        # the inputs' linear interpolation inside the step is off by O(H^2)
+        # y'' there, which the defect at the step's end, O(H^3), does not see
+        assert np.mean((outputs > 1 / 3) & (outputs < 3)) >= 0.9, \
+            np.percentile(outputs, [5, 50, 95])
+
+
+@pytest.mark.parametrize("extrapolation", [1, 2])
+def test_input_defect_goes_as_h_to_the_extrapolation_order_plus_one(extrapolation):
+    """From the same history (points 4 ticks apart), one step of 4 ticks
+    and one of 8: to the leading order the defects are the Lagrange
+    remainder f^(p+1) / (p+1)! prod_j (t - t_j), so their ratio is that of
+    the node polynomials, prod_j (8 + 4 j) / prod_j (4 + 4 j), j = 0..p:
+    3 for p = 1, 4 for p = 2; here within 10 %."""
+    estimates = {}
+    for m in (4, 8):
+        slaves, alg = adaptive(1.0, JacobiAlgorithm, "defect", extrapolation, step_min=4 * TICK,
+                               step_max=4 * TICK)
+        alg.initialize()
+        while alg.ticks < 400:
+            alg.do_step()
+        alg.m_min = alg.m_max = m
+        estimates[m] = alg.do_step().estimate
+    ratio = estimates[8] / estimates[4]
+    nodes = lambda m: math.prod(m + 4 * j for j in range(extrapolation + 1))
+    assert ratio == pytest.approx(nodes(8) / nodes(4), rel=0.1), ratio
+
+
+def test_a_defect_step_without_rollback_is_never_rejected():
+    slaves, alg = adaptive(1e-7, JacobiAlgorithm, "defect", 1, step=64 * TICK, rollback=False)
+    run_to_end(alg)
+    assert alg.rejected == 0 and all(accepted for *_, accepted in alg.log)
+    # the second step (the first is coupled, its defect round-off), far too
+    # long, is taken above TOL, and the run's estimate is the largest
+    assert alg.log[1][1] == 64 * TICK and alg.log[1][2] > 1e-5
+    assert alg.error_estimate == max(e for _, _, e, _ in alg.log)
+
+
 def snapshot(slaves, alg):
     """Every slave's state and the master's (extrapolation history, last
     values read and set), as bytes."""
@@ -250,29 +339,37 @@ def snapshot(slaves, alg):
     return out
 
 
-def test_a_rejected_step_leaves_every_state_exactly_as_before_it():
+@pytest.mark.parametrize("estimator", ["richardson", "defect"])
+def test_a_rejected_step_leaves_every_state_exactly_as_before_it(estimator):
     # the first H is the largest, far too long for the tolerance: rejected
-    slaves, alg = adaptive(1e-7, JacobiAlgorithm, "richardson", 2, step=64 * TICK)
+    slaves, alg = adaptive(1e-7, JacobiAlgorithm, estimator, 2, step=64 * TICK)
     before, restored = {}, []
-    step, restore = alg._richardson_step, alg._restore
+    step, restore = alg.do_step, alg._restore
 
     def recording_step():
         before["state"] = snapshot(slaves, alg)
+        if estimator == "defect":
+            before["state"].append([s.tobytes() for s in alg.defect.scale.values()])
         return step()
 
     def recording_restore(*args):
         restore(*args)
-        restored.append(snapshot(slaves, alg) == before["state"])
+        now = snapshot(slaves, alg)
+        if estimator == "defect":
+            now.append([s.tobytes() for s in alg.defect.scale.values()])
+        restored.append(now == before["state"])
 
-    alg._richardson_step, alg._restore = recording_step, recording_restore
+    alg.do_step, alg._restore = recording_step, recording_restore
     run_to_end(alg)
-    # one restore after each coarse step, one after each rejected pair
     assert alg.rejected >= 3
-    assert len(restored) == len(alg.log) + alg.rejected
+    # richardson: one restore after each coarse step, one after each
+    # rejected pair; defect: one after each rejected step
+    coarse = len(alg.log) if estimator == "richardson" else 0
+    assert len(restored) == coarse + alg.rejected
     assert all(restored)
 
 
-@pytest.mark.parametrize("estimator", ["richardson", "energy"])
+@pytest.mark.parametrize("estimator", ["richardson", "energy", "defect"])
 def test_the_step_is_a_multiple_of_the_tick_within_its_bounds(estimator):
     step_min, step_max = 2 * TICK, 12 * TICK
     slaves, alg = adaptive(1e-4, JacobiAlgorithm, estimator, 1, step_min=step_min,
@@ -352,10 +449,11 @@ def test_pi_controller():
     (dict(step=100 * TICK), "step"),
     (dict(estimator="energy", bonds=()), "bonds"),
     (dict(signals={"A": ("nothing",)}), "A.nothing"),
+    (dict(estimator="defect", cls=IterativeAlgorithm), "explicit scheme"),
 ])
 def test_bad_adaptive_options_are_one_clear_error(kw, match):
     slaves, conns = make_system()
-    base = JacobiAlgorithm(slaves, conns, TICK)
+    base = kw.pop("cls", JacobiAlgorithm)(slaves, conns, TICK)
     options = dict(tolerance=1e-3, estimator="richardson", bonds=BONDS)
     options.update(kw)
     with pytest.raises(ParameterError, match=match):

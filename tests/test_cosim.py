@@ -77,24 +77,27 @@ def small_reference():
     return run_reference(load_config(overrides=ADAPTIVE))
 
 
-@pytest.mark.parametrize("estimator", ["richardson", "energy"])
+@pytest.mark.parametrize("estimator,extrapolation", [("richardson", 1), ("energy", 1),
+                                                     ("defect", 2)])
 def test_adaptive_run_meets_its_tolerance_against_the_reference(fmu_dir, small_reference,
-                                                                estimator):
-    """Jacobi, linear extrapolation, TOL 1e-4 (measured on this pavement: the
-    worst of ab, w1, Ft1 1.7e-4 (Richardson) and 1.8e-3 (energy, no
-    rollback); MA1 and MZr 3e-5..4e-4) against the monolithic reference."""
+                                                                estimator, extrapolation):
+    """Jacobi, linear extrapolation (defect: quadratic; linear keeps H at dt
+    here, its defect at dt 2.2e-4), TOL 1e-4 (measured on this pavement: the
+    worst of ab, w1, Ft1 1.7e-4 (Richardson), 1.8e-3 (energy, no rollback)
+    and 1.5e-4 (defect); MA1 and MZr 3e-5..4e-4) against the monolithic
+    reference."""
     from master.cosim.verify import coupling_errors
     cfg = load_config(overrides=ADAPTIVE)
     ref_rows, ref = small_reference
-    rows, summary = run_cosim(cfg, "jacobi", extrapolation=1, fmu_dir=fmu_dir, adaptive=1e-4,
-                              estimator=estimator)
+    rows, summary = run_cosim(cfg, "jacobi", extrapolation=extrapolation, fmu_dir=fmu_dir,
+                              adaptive=1e-4, estimator=estimator)
     dt = cfg.simulation.dt
     widths = np.diff(rows["time"]) / dt
     assert np.allclose(widths, np.round(widths), rtol=0, atol=1e-9) and widths.min() >= 1 - 1e-9
     assert summary["steps"] == len(rows) - 1 < round(0.2 / dt)       # it did take longer steps
     assert summary["H_max"] > dt and summary["H_max"] <= 16 * dt + 1e-15
     errors = coupling_errors(rows, ref_rows)
-    assert max(errors.values()) < (1e-3 if estimator == "richardson" else 1e-2), errors
+    assert max(errors.values()) < (1e-2 if estimator == "energy" else 1e-3), errors
     for name in ("MA1", "MZr"):
         assert abs(summary[name] - ref[name]) / ref[name] < 1e-3, name
     assert 0 < summary["energy_residual_J"] < 1e-3 * summary["energy_exchanged_J"]
@@ -127,7 +130,8 @@ def test_adaptive_run_from_the_command_line(fmu_dir, capsys):
     for args, name in ((["--adaptive", "0"], "tolerance"), (["--adaptive", "1e-3",
                        "--step-min", "3e-4"], "step_min"), (["--step-max", "1e-3"], "--adaptive"),
                        (["--adaptive", "1e-3", "--step-min", "1e-3", "--step-max", "5e-4"],
-                        "step_min")):
+                        "step_min"), (["--adaptive", "1e-3", "--estimator", "defect",
+                                       "--algorithm", "iterative"], "explicit scheme")):
         assert main(["run", *small, *args]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and name in err[0], err
@@ -156,6 +160,7 @@ def test_work_precision_table_and_figure(fmu_dir, tmp_path):
     (["--adaptive", "--tolerances", "1e-3,x"], "--tolerances"),
     (["--adaptive", "--tolerances", "0"], "--tolerances"),
     (["--multiples", "0"], "--multiples"),
+    (["--extrapolation", "2"], "--extrapolation"),
 ])
 def test_verify_bad_options_are_one_line(args, name, capsys):
     from master.cli import main

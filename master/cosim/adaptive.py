@@ -24,6 +24,16 @@ times counted in ticks (t = k * tick, never t += H). Two estimators:
     mismatch over the step relative to the bond's power scale, which goes
     as H^q too. No rollback, no extra step: the step is always accepted and
     the estimate only sets the next H.
+``defect``
+    the input defect (:class:`InputDefect`): after a step to t_n+1 each
+    input the master set for that instant (extrapolated, u_pred(t_n+1)) is
+    compared with the source output it stands for, read at t_n+1:
+    |y - u_pred| / s, s the largest |y| of that signal so far, the largest
+    over the inputs. It is the extrapolation's error at the step's end, the
+    local coupling error of that input, and goes as H^(p+1). No extra step;
+    a step above TOL is rolled back and retried with a smaller H (the state
+    is saved before each step), or with ``rollback=False`` only sets the
+    next H.
 
 The controller (:class:`PIController`) is the PI step-size controller of
 Gustafsson (1988) in the form of Hairer & Wanner II, section IV.2: with
@@ -48,7 +58,7 @@ import numpy as np
 from vrcommon.errors import ParameterError
 from .energy import BondPowers, EnergyLedger
 
-ESTIMATORS = ("richardson", "energy")
+ESTIMATORS = ("richardson", "energy", "defect")
 
 #: default bounds of H, in internal steps
 DEFAULT_MIN_TICKS = 1
@@ -99,6 +109,40 @@ class PIController:
         return h * min(self.safety, max(self.shrink, self.safety * r ** (-1.0 / self.order)))
 
 
+class InputDefect:
+    """The input defect of an explicit macro step (module docstring): per
+    target slave, what the master set on it for the step's end against the
+    source outputs read there.
+
+    ``error(base)`` is max_i |y_i - u_i| / s_i over every input i of every
+    slave, y_i the source output (``base.gathered`` of what was read), u_i
+    the value set (``base.applied``), s_i the largest |y_i| so far (at
+    least ``floor``, in the signal's unit); the scales grow only through
+    ``accept``, so a rejected step leaves them as they were."""
+
+    def __init__(self, base, floor):
+        self.targets = tuple(name for name in base.slaves if base.input_names[name])
+        self.scale = {name: np.full(len(base.input_names[name]), floor)
+                      for name in self.targets}
+        self._candidate = {}
+
+    def start(self, base):
+        self.error(base)
+        self.accept()
+
+    def error(self, base):
+        worst = 0.0
+        for name in self.targets:
+            y = base.gathered(name, base.exchanged)
+            scale = self._candidate[name] = np.maximum(self.scale[name], np.abs(y))
+            worst = max(worst, float(np.max(np.abs(y - base.applied[name]) / scale)))
+        return worst
+
+    def accept(self):
+        """Keep the scales of the last ``error``."""
+        self.scale.update(self._candidate)
+
+
 def ticks_of(value, tick, name):
     """``value`` (s) as a whole number of ticks (s), or ParameterError."""
     m = round(value / tick)
@@ -109,10 +153,10 @@ def ticks_of(value, tick, name):
 
 
 def step_bounds(tick, tolerance, estimator="richardson", step_min=None, step_max=None,
-                step=None):
-    """Check the options of an AdaptiveAlgorithm (one ParameterError naming
-    the bad one); returns the smallest, the largest and the first H in
-    ticks of ``tick`` (s)."""
+                step=None, algorithm=None):
+    """Check the options of an AdaptiveAlgorithm over the base scheme named
+    ``algorithm`` (one ParameterError naming the bad one); returns the
+    smallest, the largest and the first H in ticks of ``tick`` (s)."""
     if not tick > 0:
         raise ParameterError(f"parameter dt={tick!r} is out of range: must be > 0 s")
     if not (isinstance(tolerance, (int, float)) and math.isfinite(tolerance) and tolerance > 0):
@@ -120,6 +164,9 @@ def step_bounds(tick, tolerance, estimator="richardson", step_min=None, step_max
                              "a finite number > 0")
     if estimator not in ESTIMATORS:
         raise ParameterError(f"unknown estimator {estimator!r} (known: {', '.join(ESTIMATORS)})")
+    if estimator == "defect" and algorithm == "iterative":
+        raise ParameterError("the defect estimator needs an explicit scheme (jacobi, "
+                             "gauss-seidel): an iterated step has no input defect")
     m_min = DEFAULT_MIN_TICKS if step_min is None else ticks_of(step_min, tick, "step_min")
     m_max = (max(DEFAULT_MAX_TICKS, m_min) if step_max is None
              else ticks_of(step_max, tick, "step_max"))
@@ -194,15 +241,18 @@ class AdaptiveAlgorithm(Driver):
         exchanged outputs
     bonds : master.coupling.PowerBond sequence (the energy estimator)
     floor : smallest scale of a signal (its unit) or of a bond's power (W)
+    rollback : the defect estimator rolls back and retries a step above TOL
+        (True, default; the slaves' states are saved before each step) or
+        only sets the next H from it (False)
     """
 
     name = "adaptive"
 
     def __init__(self, base, tick, stop_ticks, tolerance, estimator="richardson",
                  step_min=None, step_max=None, step=None, signals=None, bonds=(),
-                 floor=1e-12):
+                 floor=1e-12, rollback=True):
         self.m_min, self.m_max, m0 = step_bounds(tick, tolerance, estimator, step_min,
-                                                 step_max, step)
+                                                 step_max, step, base.name)
         self.base, self.tick, self.stop = base, float(tick), int(stop_ticks)
         self.tolerance, self.estimator = float(tolerance), estimator
         self.h_wanted = m0 * self.tick
@@ -225,6 +275,9 @@ class AdaptiveAlgorithm(Driver):
                                      "pairs) between the slaves")
             self.ledger = EnergyLedger(BondPowers(bonds, base.outputs_of, base.input_names),
                                        floor)
+        if estimator == "defect":
+            self.defect = InputDefect(base, floor)
+        self.rollback = bool(rollback)
         self.ticks = 0
         self.rejected = self.violations = 0
         self.h_used = None                      # (smallest, largest) H taken (s)
@@ -240,12 +293,16 @@ class AdaptiveAlgorithm(Driver):
         point = _point(self.base, 0.0)
         if self.estimator == "energy":
             self.ledger.start(0.0, point.exchanged, point.applied)
+        elif self.estimator == "defect":
+            self.defect.start(self.base)
         return point
 
     def do_step(self):
         """One accepted step (after any rejected ones); returns an AdaptiveReport."""
         if self.estimator == "energy":
             return self._energy_step()
+        if self.estimator == "defect":
+            return self._defect_step()
         return self._richardson_step()
 
     # -- pieces ---------------------------------------------------------------------------
@@ -294,6 +351,48 @@ class AdaptiveAlgorithm(Driver):
         self._accept(m, r)
         return AdaptiveReport((point,), 0, estimate, report.iterations)
 
+    def _defect_step(self):
+        remaining = self.stop - self.ticks
+        m = self._ticks(remaining)
+        # at step_min (or a last step shorter than it) there is no smaller
+        # step to retry with: no state to save
+        states = None
+        if self.rollback and m > self.m_min:
+            states = self._save()
+        start, rejected = self.ticks, 0
+        try:
+            while True:
+                point, report = self._advance(m)
+                r = self.defect.error(self.base) / self.tolerance
+                accepted = r <= 1.0 or states is None or m <= self.m_min
+                self.log.append((point.time, m * self.tick, r * self.tolerance, accepted))
+                if accepted:
+                    break
+                rejected += 1
+                self._restore(*states, start)
+                self.h_wanted = self.controller.rejected(m * self.tick, r)
+                m = self._ticks(remaining)
+        finally:
+            if states is not None:
+                self._free(states[0])
+        if r > 1.0 and m <= self.m_min:
+            self.violations += 1
+        self.rejected += rejected
+        self.defect.accept()
+        self._accept(m, r)
+        if rejected:
+            self.h_wanted = min(self.h_wanted, m * self.tick)
+        return AdaptiveReport((point,), rejected, r * self.tolerance, report.iterations)
+
+    def _save(self):
+        """(slaves' states, master's state) for _restore."""
+        return ({name: slave.get_state() for name, slave in self.base.slaves.items()},
+                self.base.get_state())
+
+    def _free(self, states):
+        for name, slave in self.base.slaves.items():
+            slave.free_state(states[name])
+
     def _richardson_step(self):
         remaining = self.stop - self.ticks
         if remaining < 2:               # a last single tick cannot be halved
@@ -301,8 +400,7 @@ class AdaptiveAlgorithm(Driver):
             self._track(point.latest)
             self._accept(remaining, None)
             return AdaptiveReport((point,), 0, None, report.iterations)
-        states = {name: slave.get_state() for name, slave in self.base.slaves.items()}
-        master = self.base.get_state()
+        states, master = self._save()
         start, rejected, iterations = self.ticks, 0, 1
         try:
             while True:
@@ -326,8 +424,7 @@ class AdaptiveAlgorithm(Driver):
                 self._restore(states, master, start)
                 self.h_wanted = self.controller.rejected(m * self.tick, r)
         finally:
-            for name, slave in self.base.slaves.items():
-                slave.free_state(states[name])
+            self._free(states)
         if r > 1.0:
             self.violations += 1
         self.rejected += rejected

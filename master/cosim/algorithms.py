@@ -208,7 +208,7 @@ class Algorithm:
             self.extrapolators[name].push(self._read(name), 0)
         # the start is consistent: each input holds the output it is connected to
         for name in self.slaves:
-            inputs = self._gathered(name, self.exchanged)
+            inputs = self.gathered(name, self.exchanged)
             if inputs is not None:
                 self.applied[name] = inputs
         self._update_scale()
@@ -217,7 +217,7 @@ class Algorithm:
         for name, values in self.exchanged.items():
             np.maximum(self.scale[name], np.abs(values), out=self.scale[name])
 
-    def _gathered(self, target, source_values):
+    def gathered(self, target, source_values):
         """The inputs of ``target`` (input_names order) from {source:
         exchanged array}, or None when it has none."""
         parts = [source_values[source][index] for source, index in self._gather[target]]
@@ -227,7 +227,7 @@ class Algorithm:
 
     def _set_inputs(self, target, source_values):
         """Set the inputs of ``target`` from {source: exchanged array}."""
-        inputs = self._gathered(target, source_values)
+        inputs = self.gathered(target, source_values)
         if inputs is not None:
             self.slaves[target].set_inputs(self.input_names[target], inputs)
             self.applied[target] = inputs

@@ -188,7 +188,7 @@ def run_cosim(config, algorithm="jacobi", step=None, extrapolation=None, fmu_dir
         default observer)
     adaptive : None (fixed H) or the tolerance of the error-controlled step
         (master/cosim/adaptive.py), with ``estimator`` ('richardson',
-        'energy') and the bounds ``step_min``, ``step_max`` (s, multiples of
+        'energy', 'defect') and the bounds ``step_min``, ``step_max`` (s, multiples of
         config.simulation.dt)
     options : passed to the algorithm (order, tolerance, max_iterations)
 
@@ -212,7 +212,8 @@ def run_cosim(config, algorithm="jacobi", step=None, extrapolation=None, fmu_dir
         steps = step_count(sim.duration, step, "step")
     else:
         steps = step_count(sim.duration, sim.dt)
-        step_bounds(sim.dt, adaptive, estimator, step_min, step_max, step)  # before any FMU
+        step_bounds(sim.dt, adaptive, estimator, step_min, step_max, step,  # before any FMU
+                    algorithm)
     if start not in START_MODES:
         raise ParameterError(f"unknown start {start!r} (known: {', '.join(START_MODES)})")
     from ..export.build import ensure_fmus

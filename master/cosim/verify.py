@@ -6,6 +6,7 @@ difference to the reference is the coupling error alone.
 """
 import numpy as np
 
+from .adaptive import ESTIMATORS
 from .run import run_cosim
 from ..reference import run_reference
 
@@ -107,7 +108,7 @@ def _adaptive_entry(config, scheme, estimator, tolerance, ref_rows, ref, fmu_dir
                 true=true_errors(rows, summary, ref_rows, ref))
 
 
-def verify_adaptive(config, tolerances=TOLERANCES, estimators=("richardson", "energy"),
+def verify_adaptive(config, tolerances=TOLERANCES, estimators=ESTIMATORS,
                     scheme=ADAPTIVE_SCHEME, fmu_dir=None, progress=None):
     """The adaptive co-simulation at each tolerance and estimator against the
     reference: per run the estimate (the largest accepted normalized local
@@ -155,7 +156,7 @@ WORK_PRECISION_COLUMNS = ("method", "extrapolation", "H_s", "tolerance", "wall_s
 
 
 def work_precision(config, multiples=WORK_PRECISION_MULTIPLES, schemes=WORK_PRECISION_SCHEMES,
-                   tolerances=TOLERANCES, estimators=("richardson", "energy"),
+                   tolerances=TOLERANCES, estimators=ESTIMATORS,
                    adaptive_scheme=ADAPTIVE_SCHEME, fmu_dir=None, progress=None):
     """Error against wall time of every fixed-step scheme at H = m dt for m
     in ``multiples`` and of the adaptive one at each tolerance and
