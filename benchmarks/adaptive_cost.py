@@ -38,11 +38,14 @@ HOOKS = ("substep", "publish")
 
 
 class Timers:
-    """Seconds per key, counted only while ``inside`` (the run loop)."""
+    """Seconds per key, counted only while ``inside`` (the run loop);
+    ``clock``: time.perf_counter (wall) or time.process_time (the process's
+    CPU time: steadier on a shared machine)."""
 
-    def __init__(self):
+    def __init__(self, clock=time.perf_counter):
         self.totals = defaultdict(float)
         self.inside = False
+        self.clock = clock
 
     def wrap(self, owners, key, outermost=False):
         """Time the methods (class, name) in ``owners`` into totals[key];
@@ -54,11 +57,11 @@ class Timers:
                 if not (self.inside or outermost):
                     return _original(obj, *args)
                 was, self.inside = self.inside, True
-                t0 = time.perf_counter()
+                t0 = self.clock()
                 try:
                     return _original(obj, *args)
                 finally:
-                    self.totals[key] += time.perf_counter() - t0
+                    self.totals[key] += self.clock() - t0
                     self.inside = was
             setattr(cls, name, wrapper)
 
@@ -83,11 +86,14 @@ def main(argv=None):
     ap.add_argument("--duration", type=float, default=1.0)
     ap.add_argument("--repeat", type=int, default=3, help="runs per row; the median is shown")
     ap.add_argument("--set", action="append", default=["NM=3", "NN=3"])
+    ap.add_argument("--clock", choices=("wall", "cpu"), default="wall",
+                    help="wall (perf_counter) or the process's CPU time (process_time)")
+    ap.add_argument("--runs", help="comma-separated row numbers (default all)")
     args = ap.parse_args(argv)
     cfg = load_config(overrides=args.set + [f"duration={args.duration}", "run_in=0",
                                             "preroll=1"])
     ensure_fmus()
-    timers = Timers()
+    timers = Timers(time.perf_counter if args.clock == "wall" else time.process_time)
     timers.wrap([(FMUSlave, name) for name in CALLS], "fmi")
     timers.wrap([(AdaptiveAlgorithm, "do_step"), (FixedSteps, "do_step"),
                  (RecordingObserver, "observe"), (EnergyObserver, "observe")], "loop",
@@ -96,7 +102,8 @@ def main(argv=None):
     classes = slave_classes()
     timers.wrap([(cls, name) for cls in classes for name in HOOKS], "models")
     print(f"{cfg.pavement.NM} x {cfg.pavement.NN} modes, dt = {cfg.simulation.dt:g} s, "
-          f"{args.duration:g} s simulated, median of {args.repeat} runs; slave classes "
+          f"{args.duration:g} s simulated, median of {args.repeat} runs, {args.clock} clock; "
+          "slave classes "
           f"timed: {', '.join(c.__name__ for c in classes)}")
     print("| run | steps | run loop (s) | per step (us) | models (us) | FMI calls (us) | "
           "master (us) | own cost: FMI + master (us) |")
@@ -111,6 +118,8 @@ def main(argv=None):
              dict(extrapolation=1, adaptive=1e-3, estimator="defect")),
             ("adaptive defect, extrap. 2, TOL 1e-3",
              dict(extrapolation=2, adaptive=1e-3, estimator="defect")))
+    if args.runs:
+        runs = [runs[int(i)] for i in args.runs.split(",")]
     for label, options in runs:
         samples = []
         for _ in range(args.repeat):

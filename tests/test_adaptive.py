@@ -20,7 +20,7 @@ from scipy.linalg import expm
 
 from master.cosim.adaptive import AdaptiveAlgorithm, FixedSteps, PIController
 from master.cosim.algorithms import GaussSeidelAlgorithm, IterativeAlgorithm, JacobiAlgorithm
-from master.cosim.energy import BondPowers, EnergyLedger
+from master.cosim.energy import BondPowers, EnergyLedger, integrate
 from master.coupling import Connection, PowerBond
 from vrcommon.errors import ParameterError
 
@@ -425,6 +425,33 @@ def test_energy_ledger_is_exact_for_a_power_linear_in_time():
     assert ledger.energy["velocity"][0] == pytest.approx(-3.0 * (2.0 + 2.0), rel=1e-15)
     assert ledger.energy["force"][0] == pytest.approx(-3.0 * (4.0 + 0.2 - 0.025), rel=1e-15)
     assert ledger.residual[0] == pytest.approx(-3.0 * 0.175, rel=1e-13)
+
+
+def test_a_whole_run_integrated_at_once_is_the_ledger_to_the_bit():
+    """energy.integrate (the EnergyObserver's vectorized sums) against an
+    EnergyLedger fed the same points one by one: every number equal."""
+    rng = np.random.default_rng(7)
+    bonds = tuple(PowerBond("B", f"F{i}", "A", f"v{i}") for i in range(3))
+    powers = BondPowers(bonds, {"A": [f"v{i}" for i in range(3)], "B": [f"F{i}" for i in range(3)]},
+                        {"A": tuple(f"F{i}" for i in range(3)), "B": tuple(f"v{i}" for i in range(3))})
+    ledger = EnergyLedger(powers)
+    times = np.cumsum(rng.integers(1, 5, 40)) * TICK
+    stored, indicators = [], []
+    for k, t in enumerate(times):
+        exchanged = {"A": rng.normal(size=3), "B": rng.normal(size=3) * 1e3}
+        applied = {"A": exchanged["B"] * (1 + 1e-3 * rng.normal(size=3)),
+                   "B": exchanged["A"] * (1 + 1e-3 * rng.normal(size=3))}
+        stored.append(powers.powers(exchanged, applied))
+        if k == 0:
+            ledger.start(t, exchanged, applied)
+        else:
+            indicators.append(ledger.add(t, exchanged, applied))
+    energy, residual, throughput, indicator = integrate(times, np.array(stored))
+    assert energy[-1, 0].tobytes() == ledger.energy["force"].tobytes()
+    assert energy[-1, 1].tobytes() == ledger.energy["velocity"].tobytes()
+    assert residual[-1].tobytes() == ledger.residual.tobytes()
+    assert throughput[-1].tobytes() == ledger.throughput.tobytes()
+    assert indicator.tolist() == indicators and ledger.indicator_max == indicator.max()
 
 
 def test_pi_controller():

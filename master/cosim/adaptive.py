@@ -135,7 +135,7 @@ class InputDefect:
         for name in self.targets:
             y = base.gathered(name, base.exchanged)
             scale = self._candidate[name] = np.maximum(self.scale[name], np.abs(y))
-            worst = max(worst, float(np.max(np.abs(y - base.applied[name]) / scale)))
+            worst = max(worst, float((np.abs(y - base.applied[name]) / scale).max()))
         return worst
 
     def accept(self):
@@ -342,7 +342,6 @@ class AdaptiveAlgorithm(Driver):
     def _energy_step(self):
         m = self._ticks(self.stop - self.ticks)
         point, report = self._advance(m)
-        self._track(point.latest)
         estimate = self.ledger.add(point.time, point.exchanged, point.applied)
         r = estimate / self.tolerance
         if r > 1.0 and m <= self.m_min:

@@ -95,6 +95,9 @@ class Extrapolator:
         self.order = order
         self.history = []
         self.abscissae = []
+        #: lagrange_weights by the points' distances to ``at`` (integer
+        #: abscissae: the weights depend on those alone, exactly)
+        self._weights = {}
 
     def push(self, values, at):
         self.history = [np.array(values, dtype=float)] + self.history[:self.order]
@@ -105,7 +108,14 @@ class Extrapolator:
         order = min(self.order, len(self.history) - 1)
         if order == 0:
             return self.history[0]
-        weights = lagrange_weights(self.abscissae[:order + 1], at)
+        abscissae = self.abscissae[:order + 1]
+        if type(at) is int and all(type(x) is int for x in abscissae):
+            key = tuple([at - x for x in abscissae])
+            weights = self._weights.get(key)
+            if weights is None:
+                weights = self._weights[key] = lagrange_weights(abscissae, at)
+        else:
+            weights = lagrange_weights(abscissae, at)
         estimate = weights[0] * self.history[0]
         for w, y in zip(weights[1:], self.history[1:]):
             estimate += w * y

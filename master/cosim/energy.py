@@ -42,16 +42,53 @@ class BondPowers:
                                  index(outputs_of[fs], forces), index(input_names[fs], velocities),
                                  index(outputs_of[vs], velocities), index(input_names[vs], forces)))
         self.sides = tuple(dict.fromkeys(side for g in self._groups for side in g[:2]))
+        # a group holding every bond in order is written as a whole row
+        self._groups = [(fs, vs, slice(None) if len(where) == len(self.bonds) and
+                         (where == np.arange(len(self.bonds))).all() else where, *rest)
+                        for fs, vs, where, *rest in self._groups]
 
     def powers(self, exchanged, applied):
-        """(force side, velocity side) power per bond (W), shape (len(bonds),)
-        each: sign * F_out * v_in and sign * F_in * v_out."""
-        force_side = np.empty(len(self.bonds))
-        velocity_side = np.empty(len(self.bonds))
+        """The power per bond (W), shape (2, len(bonds)): the force side's
+        sign * F_out * v_in, then the velocity side's sign * F_in * v_out."""
+        out = np.empty((2, len(self.bonds)))
         for fs, vs, where, sign, f_out, v_in, v_out, f_in in self._groups:
-            force_side[where] = sign * exchanged[fs][f_out] * applied[fs][v_in]
-            velocity_side[where] = sign * applied[vs][f_in] * exchanged[vs][v_out]
-        return force_side, velocity_side
+            out[0, where] = sign * exchanged[fs][f_out] * applied[fs][v_in]
+            out[1, where] = sign * applied[vs][f_in] * exchanged[vs][v_out]
+        return out
+
+
+def step_energy(h, before, after):
+    """The energy (J) of a power (W) linear over a step of h (s), by the
+    trapezoidal rule: h / 2 (before + after); h may be an array (one step
+    per row) broadcast against the powers."""
+    return (0.5 * h) * (before + after)
+
+
+def step_indicator(mismatch, h, largest):
+    """The error indicator of a step: |mismatch| (J) / (h * largest), the
+    largest over the bonds (last axis); mismatch: the force side's step
+    energy less the velocity side's, largest: |power| scale per bond (W)."""
+    return (np.abs(mismatch) / (h * largest)).max(axis=-1)
+
+
+def integrate(times, powers, floor=1e-12):
+    """EnergyLedger over a whole run at once: ``times`` (k,) (s), ``powers``
+    (k, 2, n) (W; BondPowers.powers at each point). Returns (energy (k, 2,
+    n), residual (k, n), throughput (k, n), cumulative, J, from 0 at the
+    first point; indicator (k - 1,), per step), the same numbers as
+    EnergyLedger fed the points one by one (the same operations, sums
+    accumulated in order)."""
+    h = np.diff(times)
+    size = np.abs(powers)
+    e = step_energy(h[:, None, None], powers[:-1], powers[1:])
+    zero = np.zeros((1,) + powers.shape[1:])
+    energy = np.add.accumulate(np.concatenate([zero, e]), axis=0)
+    mismatch = e[:, 0] - e[:, 1]
+    residual = np.add.accumulate(np.concatenate([zero[:, 0], mismatch]), axis=0)
+    throughput = np.add.accumulate(np.concatenate(
+        [zero[:, 0], step_energy(h[:, None], size[:-1, 0], size[1:, 0])]), axis=0)
+    largest = np.maximum.accumulate(np.maximum(size.max(axis=1), floor), axis=0)
+    return energy, residual, throughput, step_indicator(mismatch, h[:, None], largest[1:])
 
 
 class EnergyLedger:
@@ -74,35 +111,35 @@ class EnergyLedger:
     def __init__(self, powers, floor=1e-12):
         self.powers = powers
         n = len(powers.bonds)
-        self.energy = {side: np.zeros(n) for side in ("force", "velocity")}
+        # both sides' energies in one array (fewer numpy calls per step)
+        self._energy = np.zeros((2, n))
+        self.energy = {"force": self._energy[0], "velocity": self._energy[1]}
         self.residual = np.zeros(n)
         self.throughput = np.zeros(n)
         self.indicator_max = 0.0
         self._largest = np.full(n, floor)       # the largest |power| per bond (W)
-        self._last = None
+        self._last = None                       # (t, powers, |powers|)
 
-    def _track(self, force, velocity):
-        np.maximum(self._largest, np.abs(force), out=self._largest)
-        np.maximum(self._largest, np.abs(velocity), out=self._largest)
+    def _point(self, t, exchanged, applied):
+        power = self.powers.powers(exchanged, applied)
+        size = np.abs(power)
+        np.maximum(self._largest, size.max(axis=0), out=self._largest)
+        return t, power, size
 
     def start(self, t, exchanged, applied):
         """The first communication point (s)."""
-        self._last = (t, *self.powers.powers(exchanged, applied))
-        self._track(*self._last[1:])
+        self._last = self._point(t, exchanged, applied)
 
     def add(self, t, exchanged, applied):
         """The next communication point (s); returns the step's indicator."""
-        t0, force0, velocity0 = self._last
-        force1, velocity1 = self.powers.powers(exchanged, applied)
+        t0, power0, size0 = self._last
+        self._last = t, power1, size1 = self._point(t, exchanged, applied)
         h = t - t0
-        e_force = 0.5 * h * (force0 + force1)
-        e_velocity = 0.5 * h * (velocity0 + velocity1)
-        self.energy["force"] += e_force
-        self.energy["velocity"] += e_velocity
-        self.residual += e_force - e_velocity
-        self.throughput += 0.5 * h * (np.abs(force0) + np.abs(force1))
-        self._last = (t, force1, velocity1)
-        self._track(force1, velocity1)
-        indicator = float(np.max(np.abs(e_force - e_velocity) / (h * self._largest)))
+        e = step_energy(h, power0, power1)      # (force side, velocity side)
+        self._energy += e
+        mismatch = e[0] - e[1]
+        self.residual += mismatch
+        self.throughput += step_energy(h, size0[0], size1[0])
+        indicator = float(step_indicator(mismatch, h, self._largest))
         self.indicator_max = max(self.indicator_max, indicator)
         return indicator

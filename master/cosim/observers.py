@@ -3,7 +3,7 @@ from the algorithms (they read slaves, never step them)."""
 import numpy as np
 
 from ..results import COLUMNS, Recorder
-from .energy import BondPowers, EnergyLedger
+from .energy import BondPowers, integrate
 
 #: where each recorded column comes from
 COLUMN_SOURCE = {name: ("pavement" if name[:1] == "w" or name.startswith(("zc", "eps"))
@@ -69,31 +69,32 @@ class EnergyObserver:
 
     def __init__(self, bonds, algorithm, capacity):
         self.powers = BondPowers(bonds, algorithm.outputs_of, algorithm.input_names)
-        self.ledger = EnergyLedger(self.powers)
         bond = self.powers.bonds[0]
         self.sides = (bond.force_source, bond.velocity_source)
         self.columns = ("time",) + tuple(f"E_{side}_{label}" for side in self.sides
                                          for label in self.powers.labels) + tuple(
             f"residual_{label}" for label in self.powers.labels)
-        self._rows = np.zeros((capacity, len(self.columns)))
+        # per point only the powers are kept; the energies are integrated
+        # when asked for (energy.integrate: the same numbers as a ledger
+        # fed point by point, a few numpy calls fewer per step)
+        self._times = np.zeros(capacity)
+        self._powers = np.zeros((capacity, 2, len(self.powers.bonds)))
         self.count = 0
 
-    def _record(self, t):
-        ledger = self.ledger
-        self._rows[self.count] = np.concatenate(
-            [(t,), ledger.energy["force"], ledger.energy["velocity"], ledger.residual])
+    def observe(self, point):
+        self._times[self.count] = point.time
+        self._powers[self.count] = self.powers.powers(point.exchanged, point.applied)
         self.count += 1
 
-    def start(self, point):
-        self.ledger.start(point.time, point.exchanged, point.applied)
-        self._record(point.time)
+    start = observe
 
-    def observe(self, point):
-        self.ledger.add(point.time, point.exchanged, point.applied)
-        self._record(point.time)
+    def _integrated(self):
+        return integrate(self._times[:self.count], self._powers[:self.count])
 
     def history(self):
-        return self._rows[:self.count]
+        energy, residual, _, _ = self._integrated()
+        return np.column_stack([self._times[:self.count], energy[:, 0], energy[:, 1],
+                                residual])
 
     def summary(self):
         """The run's interface energy for its summary (J; per bond lists in
@@ -101,14 +102,14 @@ class EnergyObserver:
         bond, energy_residual_J = sum of |residual|, energy_exchanged_J =
         the sum of the integrals of |power| the force side saw, their ratio,
         and the largest step indicator (EnergyLedger)."""
-        ledger = self.ledger
-        residual = float(np.abs(ledger.residual).sum())
-        exchanged = float(ledger.throughput.sum())
+        energy, residual, throughput, indicator = self._integrated()
+        total = float(np.abs(residual[-1]).sum())
+        exchanged = float(throughput[-1].sum())
         force_side, velocity_side = self.sides
-        return {f"energy_{force_side}_J": ledger.energy["force"].tolist(),
-                f"energy_{velocity_side}_J": ledger.energy["velocity"].tolist(),
-                "energy_residual_bonds_J": ledger.residual.tolist(),
+        return {f"energy_{force_side}_J": energy[-1, 0].tolist(),
+                f"energy_{velocity_side}_J": energy[-1, 1].tolist(),
+                "energy_residual_bonds_J": residual[-1].tolist(),
                 "energy_bonds": list(self.powers.labels),
-                "energy_residual_J": residual, "energy_exchanged_J": exchanged,
-                "energy_residual_ratio": residual / exchanged if exchanged > 0 else 0.0,
-                "energy_indicator_max": ledger.indicator_max}
+                "energy_residual_J": total, "energy_exchanged_J": exchanged,
+                "energy_residual_ratio": total / exchanged if exchanged > 0 else 0.0,
+                "energy_indicator_max": float(indicator.max(initial=0.0))}
