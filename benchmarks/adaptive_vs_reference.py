@@ -11,11 +11,14 @@ the largest of ab, w1, Ft1) against that reference.
 Default: the baseline (master/data/paper.toml), 4 s simulated. The
 wall times are run_cosim's and run_reference's own ``wall_s`` (from the
 start of the run to its summary: the FMUs' instantiation, the vehicle's
-pre-roll and the start-up loop included; the FMUs' build is not).
+pre-roll and the start-up loop included; the FMUs' build is not). Beside
+them the process's CPU time of each whole call (time.process_time: the FMUs
+run in this process), a steadier measure on a shared machine.
 """
 import argparse
 import os
 import statistics
+import time
 
 from master.config import load_config
 from master.cosim import adaptive as adaptive_module
@@ -68,33 +71,41 @@ def main(argv=None):
     run_reference(short)                       # warm-up: imports, compiled kernels, FMU build
     run_cosim(short, "jacobi", extrapolation=1)
     walls = {"reference": []}
+    cpus = {"reference": []}
     results = {}
     for round_ in range(args.repeat):
+        cpu = time.process_time()
         ref_rows, ref = run_reference(config)
+        cpus["reference"].append(time.process_time() - cpu)
         walls["reference"].append(ref["wall_s"])
         for label, options, driver in cases:
+            cpu = time.process_time()
             rows, summary = adaptive_run(config, args.tolerance, options, driver)
+            cpus.setdefault(label, []).append(time.process_time() - cpu)
             walls.setdefault(label, []).append(summary["wall_s"])
             results[label] = (summary, true_errors(rows, summary, ref_rows, ref))
         print(f"round {round_ + 1}: " + ", ".join(f"{k} {v[-1]:.2f} s" for k, v in walls.items()),
               flush=True)
     ref_wall = statistics.median(walls["reference"])
+    ref_cpu = statistics.median(cpus["reference"])
     print(f"\n{config.pavement.NM * config.pavement.NN} modes, dt = {config.simulation.dt:g} s, "
           f"{config.simulation.duration:g} s simulated, TOL {args.tolerance:g}, median of "
           f"{args.repeat} rounds (load average at the end: "
           f"{', '.join(f'{x:.1f}' for x in os.getloadavg())})")
-    print("| run | steps | rej. | H (ms) | wall (s), rounds | wall / reference | estimate | "
-          "true MA1 | true MZr | largest true of ab, w1, Ft1 |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("| run | steps | rej. | H (ms) | wall (s), rounds | wall / reference | CPU (s) | "
+          "CPU / reference | estimate | true MA1 | true MZr | largest true of ab, w1, Ft1 |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    rounds = lambda xs: ", ".join(f"{x:.2f}" for x in xs)
     print(f"| reference solver | {ref['steps']} | - | {config.simulation.dt * 1e3:g} | "
-          f"{ref_wall:.2f} ({', '.join(f'{w:.2f}' for w in walls['reference'])}) | 1 | - | "
-          "- | - | - |")
+          f"{ref_wall:.2f} ({rounds(walls['reference'])}) | 1 | {ref_cpu:.2f} "
+          f"({rounds(cpus['reference'])}) | 1 | - | - | - | - |")
     for label, _, _ in cases:
         s, t = results[label]
-        wall = statistics.median(walls[label])
+        wall, cpu = statistics.median(walls[label]), statistics.median(cpus[label])
         print(f"| {label} | {s['steps']} | {s['rejected_steps']} | "
               f"{s['H_min'] * 1e3:.3g}-{s['H_max'] * 1e3:.3g} | {wall:.2f} "
-              f"({', '.join(f'{w:.2f}' for w in walls[label])}) | {wall / ref_wall:.2f} | "
+              f"({rounds(walls[label])}) | {wall / ref_wall:.2f} | {cpu:.2f} "
+              f"({rounds(cpus[label])}) | {cpu / ref_cpu:.2f} | "
               f"{s['error_estimate']:.2e} | {t['MA1']:.2e} | {t['MZr']:.2e} | "
               f"{max(t[k] for k in SIGNALS):.2e} |")
 
