@@ -326,6 +326,31 @@ def test_a_defect_step_without_rollback_is_never_rejected():
     assert alg.error_estimate == max(e for _, _, e, _ in alg.log)
 
 
+def test_rollback_when_growing_saves_only_before_a_longer_step():
+    slaves, alg = adaptive(1e-5, JacobiAlgorithm, "defect", 2, step=64 * TICK,
+                           rollback="growing")
+    saves, expected = [0], [0]
+    save, step = alg._save, alg.do_step
+
+    def recording_save():
+        saves[0] += 1
+        return save()
+
+    def recording_step():
+        m, last = alg._ticks(alg.stop - alg.ticks), alg._m_last
+        expected[0] += m > alg.m_min and (last is None or m > last)
+        return step()
+
+    alg._save, alg.do_step = recording_save, recording_step
+    run_to_end(alg)
+    # one save per step longer than the last accepted one, at most one per
+    # step (a retry keeps the saved state); rejections only after a save
+    assert saves[0] == expected[0] < len(alg.log) / 2, (saves, expected, len(alg.log))
+    assert 1 <= alg.rejected and alg.rejected <= sum(not a for *_, a in alg.log)
+    with pytest.raises(ParameterError, match="rollback"):
+        adaptive(1e-3, JacobiAlgorithm, "defect", 1, rollback="sometimes")
+
+
 def snapshot(slaves, alg):
     """Every slave's state and the master's (extrapolation history, last
     values read and set), as bytes."""

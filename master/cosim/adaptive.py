@@ -33,7 +33,8 @@ times counted in ticks (t = k * tick, never t += H). Two estimators:
     local coupling error of that input, and goes as H^(p+1). No extra step;
     a step above TOL is rolled back and retried with a smaller H (the state
     is saved before each step), or with ``rollback=False`` only sets the
-    next H.
+    next H (``rollback="growing"``: the state is saved, and a step can be
+    retried, only before a step longer than the last one accepted).
 
 The controller (:class:`PIController`) is the PI step-size controller of
 Gustafsson (1988) in the form of Hairer & Wanner II, section IV.2: with
@@ -242,8 +243,12 @@ class AdaptiveAlgorithm(Driver):
     bonds : master.coupling.PowerBond sequence (the energy estimator)
     floor : smallest scale of a signal (its unit) or of a bond's power (W)
     rollback : the defect estimator rolls back and retries a step above TOL
-        (True, default; the slaves' states are saved before each step) or
-        only sets the next H from it (False)
+        (True, default; the slaves' states are saved before each step
+        longer than step_min), only sets the next H from it (False), or
+        "growing": the states are saved, and a step can be retried, only
+        when it is longer than the last one accepted (a step no longer than
+        one that met TOL is taken as it comes, and counted in
+        ``violations`` when above TOL)
     """
 
     name = "adaptive"
@@ -277,7 +282,11 @@ class AdaptiveAlgorithm(Driver):
                                        floor)
         if estimator == "defect":
             self.defect = InputDefect(base, floor)
-        self.rollback = bool(rollback)
+        if rollback not in (True, False, "growing"):
+            raise ParameterError(f"parameter rollback={rollback!r}: must be True, False or "
+                                 "'growing'")
+        self.rollback = rollback
+        self._m_last = None                 # ticks of the last accepted step
         self.ticks = 0
         self.rejected = self.violations = 0
         self.h_used = None                      # (smallest, largest) H taken (s)
@@ -356,7 +365,8 @@ class AdaptiveAlgorithm(Driver):
         # at step_min (or a last step shorter than it) there is no smaller
         # step to retry with: no state to save
         states = None
-        if self.rollback and m > self.m_min:
+        if self.rollback and m > self.m_min and (
+                self.rollback is True or self._m_last is None or m > self._m_last):
             states = self._save()
         start, rejected = self.ticks, 0
         try:
@@ -374,9 +384,10 @@ class AdaptiveAlgorithm(Driver):
         finally:
             if states is not None:
                 self._free(states[0])
-        if r > 1.0 and m <= self.m_min:
+        if r > 1.0 and (m <= self.m_min or states is None):
             self.violations += 1
         self.rejected += rejected
+        self._m_last = m
         self.defect.accept()
         self._accept(m, r)
         if rejected:
