@@ -95,6 +95,9 @@ class Extrapolator:
         self.order = order
         self.history = []
         self.abscissae = []
+        #: lagrange_weights by the points' distances to ``at`` (integer
+        #: abscissae: the weights depend on those alone, exactly)
+        self._weights = {}
 
     def push(self, values, at):
         self.history = [np.array(values, dtype=float)] + self.history[:self.order]
@@ -105,7 +108,14 @@ class Extrapolator:
         order = min(self.order, len(self.history) - 1)
         if order == 0:
             return self.history[0]
-        weights = lagrange_weights(self.abscissae[:order + 1], at)
+        abscissae = self.abscissae[:order + 1]
+        if type(at) is int and all(type(x) is int for x in abscissae):
+            key = tuple([at - x for x in abscissae])
+            weights = self._weights.get(key)
+            if weights is None:
+                weights = self._weights[key] = lagrange_weights(abscissae, at)
+        else:
+            weights = lagrange_weights(abscissae, at)
         estimate = weights[0] * self.history[0]
         for w, y in zip(weights[1:], self.history[1:]):
             estimate += w * y
@@ -208,7 +218,7 @@ class Algorithm:
             self.extrapolators[name].push(self._read(name), 0)
         # the start is consistent: each input holds the output it is connected to
         for name in self.slaves:
-            inputs = self._gathered(name, self.exchanged)
+            inputs = self.gathered(name, self.exchanged)
             if inputs is not None:
                 self.applied[name] = inputs
         self._update_scale()
@@ -217,7 +227,7 @@ class Algorithm:
         for name, values in self.exchanged.items():
             np.maximum(self.scale[name], np.abs(values), out=self.scale[name])
 
-    def _gathered(self, target, source_values):
+    def gathered(self, target, source_values):
         """The inputs of ``target`` (input_names order) from {source:
         exchanged array}, or None when it has none."""
         parts = [source_values[source][index] for source, index in self._gather[target]]
@@ -227,7 +237,7 @@ class Algorithm:
 
     def _set_inputs(self, target, source_values):
         """Set the inputs of ``target`` from {source: exchanged array}."""
-        inputs = self._gathered(target, source_values)
+        inputs = self.gathered(target, source_values)
         if inputs is not None:
             self.slaves[target].set_inputs(self.input_names[target], inputs)
             self.applied[target] = inputs
