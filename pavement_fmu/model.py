@@ -339,9 +339,9 @@ class Pavement:
 
     def strain_outputs(self, x, y, force):
         """epsx1..4, epsy1..4, eps1..4 (microstrain; eps the larger of the two),
-        shape (12,) (3 per tire: 0 for several vehicles, which have no strain): :meth:`tire_strain` in the order of the result columns
+        shape (12,): :meth:`tire_strain` in the order of the result columns
         and Pavement.fmu's outputs; 0 without ``strain`` (not computed, and
-        not paid for)."""
+        not paid for), three per tire for several vehicles (no strain)."""
         if self.strain is None:
             return NO_STRAIN_OUTPUTS if self.tire_count == TIRES_PER_VEHICLE \
                 else np.zeros(3 * self.tire_count)

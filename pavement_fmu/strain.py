@@ -84,6 +84,7 @@ class StrainTail:
         #: fused kernel), or None: numpy
         self.lookup_kernel = pavement.table_kernel
         self.tables_key = None
+        self._raw_tracks = None             # the unrounded tracks of the last ensure
         #: the asphalt's relaxation of the truncated modes (Burgers asphalt):
         #: rates lambda_k (1/s), residues r_k (1/s), shape (2,); None: elastic
         self.memory = None
@@ -147,6 +148,11 @@ class StrainTail:
     def ensure(self, tracks, eta):
         """Build the tables for output tracks ``tracks`` (m) and tire tracks
         ``eta`` (m) unless they are those of the last build (to the micrometre)."""
+        tracks, eta = np.asarray(tracks, dtype=float), np.asarray(eta, dtype=float)
+        raw = tracks.tobytes() + eta.tobytes()
+        if raw == self._raw_tracks:         # the same bytes as last time: nothing to do
+            return
+        self._raw_tracks = raw
         tracks = round_track(tracks, self.B)
         eta = round_track(eta, self.B)
         key = tracks.tobytes() + eta.tobytes()

@@ -174,8 +174,8 @@ class StaticTail:
         self.size = _next_power_of_two(2 * self.count + 2)      # FFT length over 2L
         self.spacing = 2.0 * p.L / self.size                    # grid of T (m)
         self.wavenumbers = np.arange(1, self.count + 1) * np.pi / p.L
-        #: contact patches a x b (m), shape (4,) each (0: point loads, the
-        #: closed-form strip sums)
+        #: contact patches a x b (m), shape (tires,) each (0: point loads,
+        #: the closed-form strip sums)
         self.patch_a, self.patch_b = pavement.patch_size
         self.count_y = max(int(np.ceil(PATCH_REACH * wavenumber * p.B / np.pi)), self.NN + 1)
         self.viscoelastic = p.viscoelastic
