@@ -38,6 +38,7 @@ import ctypes
 import functools
 import dataclasses
 import math
+import os
 from dataclasses import dataclass
 from xml.etree.ElementTree import Element, SubElement
 
@@ -123,9 +124,32 @@ def _when(when, message):
 
 
 class _RefusalChannel(ctypes.Structure):
-    """The FMU loader's refusal channel (fmu_src/native/fmu_loader.c)."""
+    """The FMU loader's refusal channel (fmu_src/native/fmu_loader.c); the
+    fields after ``take`` only where ``magic`` is CHANNEL_MAGIC."""
     _fields_ = [("refuse", ctypes.CFUNCTYPE(None, ctypes.c_char_p)),
-                ("take", ctypes.c_void_p)]
+                ("take", ctypes.c_void_p),
+                ("magic", ctypes.c_ulonglong),
+                ("offer", ctypes.CFUNCTYPE(None, ctypes.c_void_p)),
+                ("take_offer", ctypes.c_void_p)]
+
+
+#: the loader's CHANNEL_MAGIC: its channel takes signal windows
+CHANNEL_MAGIC = 0x76726373696d3032
+#: the loader's WINDOW_VERSION
+WINDOW_VERSION = 1
+
+
+class SignalWindow(ctypes.Structure):
+    """What the slave offers the FMU loader (fmu_loader.c, "the signal
+    window"; the same layout): its signal array (inputs first, at consecutive
+    value references), whether a getReal may be served from it, and the
+    method that runs a doStep with the arguments the loader writes into
+    ``time`` and ``step``."""
+    _fields_ = [("version", ctypes.c_int), ("ready", ctypes.c_int),
+                ("signals", ctypes.c_void_p), ("first", ctypes.c_uint),
+                ("inputs", ctypes.c_uint), ("count", ctypes.c_uint),
+                ("time", ctypes.c_double), ("step", ctypes.c_double),
+                ("do_step", ctypes.py_object)]
 
 
 #: the process's refusal channel, agreed on by the first FMU loader to start
@@ -141,6 +165,20 @@ def refusal_channel(address):
         _channel = ctypes.cast(address, ctypes.POINTER(_RefusalChannel)).contents
         _channel.address = address
     return _channel.address
+
+
+#: set to "off" in the environment, no slave offers its signal window: every
+#: call goes through pythonfmu (the same results, slower)
+WINDOW_SWITCH = "VRCOSIM_FMU_WINDOW"
+
+
+def offer_window(window):
+    """Offer the loader that is making this slave its signal window
+    (nothing without a loader, with one of an older build, or with
+    WINDOW_SWITCH off)."""
+    if (_channel is not None and _channel.magic == CHANNEL_MAGIC
+            and os.environ.get(WINDOW_SWITCH, "").lower() != "off"):
+        _channel.offer(ctypes.addressof(window))
 
 
 def refuse(message):
@@ -194,6 +232,7 @@ class ModelSlave(Fmi2Slave):
         self._failure = None
         self._start_time = 0.0
         self._start_key = None
+        self._window = None                 # SignalWindow, set below
         self._initializing = False
         # fixed parameters are locked once exitInitializationMode was called
         self._parameters_locked = False
@@ -233,6 +272,35 @@ class ModelSlave(Fmi2Slave):
                                 if i < self._input_count}
         self._get_index = {}                # tuple of value references -> index array
         self._set_index = {}
+        refs = [var.value_reference for var in self.vars.values()
+                if var.value_reference in self._signal_position]
+        first = min(refs, default=0)
+        if sorted(refs) == list(range(first, first + len(self._signals))) and all(
+                self._signal_position[vr] == vr - first for vr in refs):
+            self._window = SignalWindow(WINDOW_VERSION, 1, self._signals.ctypes.data, first,
+                                        self._input_count, len(self._signals), 0.0, 0.0,
+                                        self._window_step)
+            offer_window(self._window)
+
+    @property
+    def _initializing(self):
+        return self._initializing_flag
+
+    @_initializing.setter
+    def _initializing(self, flag):
+        # in initialization mode an output read may start the model: the
+        # loader then hands getReal to get_real
+        self._initializing_flag = flag
+        if self._window is not None:
+            self._window.ready = 0 if flag else 1
+
+    def _window_step(self):
+        """doStep as the loader calls it (SignalWindow): 1 when the step was
+        not taken (fmi2Discard, or fmi2Error when refused), plus 2 when
+        messages wait to be forwarded."""
+        window = self._window
+        code = 0 if self.do_step(window.time, window.step) else 1
+        return code | 2 if self.log_queue else code
 
     # -- interface -----------------------------------------------------------------
     @classmethod
@@ -470,6 +538,14 @@ class ModelSlave(Fmi2Slave):
             self.log(f"doStep(t = {current_time:.9g} s, H = {step_size:.6g} s) failed: "
                      f"{describe_error(exc)}", Fmi2Status.error)
             return False
+        except BaseException as exc:
+            # KeyboardInterrupt (a host that lets SIGINT raise), SystemExit:
+            # the step is lost half way; fmi2Fatal with the cause, through
+            # _raise_to_host (a bare exception through pythonfmu 0.7.0 frees
+            # the instance twice: the host crashes later)
+            self._failure = (f"doStep(t = {current_time:.9g} s, H = {step_size:.6g} s) "
+                             f"interrupted: {type(exc).__name__}: {exc}")
+            self._raise_to_host(exc, self._failure)
 
     def _step_refusal(self, current_time, H):
         """Why doStep may not run at all (FMI's call order, the sub-step cap,

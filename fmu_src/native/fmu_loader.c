@@ -82,7 +82,14 @@ typedef struct {
 typedef struct {
     void (*refuse)(const char *message);
     int (*take)(char *out, size_t size);
+    /* from here on, only in a channel whose magic is CHANNEL_MAGIC (a loader
+     * of an older build has the two fields above alone) */
+    unsigned long long magic;
+    void (*offer)(void *window);        /* the slave offers its signal window */
+    void *(*take_offer)(void);          /* the loader takes it, once */
 } RefusalChannel;
+
+#define CHANNEL_MAGIC 0x76726373696d3032ULL     /* "vrcsim02" */
 
 static __thread char refusal_text[MESSAGE_MAX];
 static __thread int refusal_pending;
@@ -102,7 +109,19 @@ static int channel_take(char *out, size_t size)
     return 1;
 }
 
-static RefusalChannel own_channel = {channel_refuse, channel_take};
+static __thread void *offered_window;
+
+static void channel_offer(void *window) { offered_window = window; }
+
+static void *channel_take_offer(void)
+{
+    void *window = offered_window;
+    offered_window = NULL;
+    return window;
+}
+
+static RefusalChannel own_channel = {channel_refuse, channel_take, CHANNEL_MAGIC, channel_offer,
+                                     channel_take_offer};
 static RefusalChannel *channel = &own_channel;
 
 /* -- Python, through function pointers ------------------------------------ */
@@ -126,6 +145,10 @@ static RefusalChannel *channel = &own_channel;
     X(PyLong_AsVoidPtr)               \
     X(PyRun_StringFlags)              \
     X(PyErr_Clear)                    \
+    X(PyErr_Fetch)                    \
+    X(PyObject_Repr)                  \
+    X(PyObject_CallNoArgs)            \
+    X(PyLong_AsLong)                  \
     X(Py_IncRef)                      \
     X(Py_DecRef)
 
@@ -665,6 +688,30 @@ static int load_slave_library(const Reporter *to)
     return 1;
 }
 
+/* -- the signal window ---------------------------------------------------- */
+/* A slave's inputs and outputs live in one float64 array, inputs first, at
+ * consecutive value references (fmu_src/common.py, ModelSlave). The slave
+ * offers the loader that array, and a method that runs doStep, in a window
+ * (fmu_src.common.SignalWindow; the two layouts are the same). Then
+ * fmi2GetReal and fmi2SetReal of signals are copies here, with no Python at
+ * all, and fmi2DoStep is one Python call: the slave's own methods, without
+ * pythonfmu's C++ bridge (some 5 to 9 us a call, a few us of Python work
+ * behind it). The slave keeps `ready` at 0 while a getReal must run Python
+ * (in initialization mode an output read starts the model); setReal of
+ * inputs only ever stores the values, as the slave's set_real does. */
+typedef struct {
+    int version;                        /* WINDOW_VERSION */
+    int ready;                          /* getReal of signals may be served here */
+    double *signals;                    /* inputs, then outputs */
+    unsigned int first;                 /* value reference of signals[0] */
+    unsigned int inputs;                /* signals[0 .. inputs) are inputs */
+    unsigned int count;                 /* signals in all */
+    double time, step;                  /* doStep's arguments, for `do_step` */
+    PyObject *do_step;                  /* () -> int: 1 discarded, | 2 messages wait */
+} SignalWindow;
+
+#define WINDOW_VERSION 1
+
 /* -- instances ------------------------------------------------------------ */
 typedef struct {
     fmi2Component inner;                /* pythonfmu's component */
@@ -672,7 +719,54 @@ typedef struct {
     fmi2CallbackFunctions to_loader;    /* what pythonfmu gets: logs come here */
     char *instance_name;
     int logging_on;                     /* the host's loggingOn / fmi2SetDebugLogging */
+    SignalWindow *window;               /* NULL: every call goes through pythonfmu */
+    /* with a window, doStep does not reach pythonfmu, which would keep these */
+    fmi2Real last_successful_time;
+    int wants_to_terminate;
 } Instance;
+
+static int channel_has_offers(void) { return channel->magic == CHANNEL_MAGIC; }
+
+/* The window the slave offered while it was made (fmi2Instantiate, or
+ * fmi2Reset, which makes pythonfmu build a new slave object), if any: the
+ * loader holds a reference to its do_step method, which keeps the slave and
+ * its array alive until the window is dropped. */
+static void take_window(Instance *self)
+{
+    SignalWindow *window = channel_has_offers() ? channel->take_offer() : NULL;
+    if (window && (window->version != WINDOW_VERSION || !window->signals || !window->do_step))
+        window = NULL;
+    if (window) {
+        PyGILState_STATE gil = py.PyGILState_Ensure();
+        py.Py_IncRef(window->do_step);
+        py.PyGILState_Release(gil);
+    }
+    self->window = window;
+}
+
+static void drop_window(Instance *self)
+{
+    SignalWindow *window = self->window;
+    self->window = NULL;
+    if (window) {
+        PyGILState_STATE gil = py.PyGILState_Ensure();
+        py.Py_DecRef(window->do_step);
+        py.PyGILState_Release(gil);
+    }
+}
+
+/* Whether every reference of vr[0 .. n) is one of the window's first
+ * `limit` signals (n > 0). */
+static int window_covers(const SignalWindow *window, const fmi2ValueReference vr[], size_t n,
+                         unsigned int limit)
+{
+    if (!n || !vr)
+        return 0;
+    for (size_t i = 0; i < n; ++i)
+        if (vr[i] - window->first >= limit)     /* unsigned: below `first` too */
+            return 0;
+    return 1;
+}
 
 static void log_from_slave(fmi2ComponentEnvironment environment, fmi2String name,
                            fmi2Status status, fmi2String category, fmi2String format, ...)
@@ -753,8 +847,12 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String instance_name, fmi2Type type, fm
     pthread_mutex_lock(&start_lock);
     /* pythonfmu logs only with logging on: it always logs here, and the
      * filter above applies the host's choice */
+    if (channel_has_offers())
+        channel->take_offer();          /* none may be left over from elsewhere */
     self->inner = slave.fmi2Instantiate(self->instance_name, type, guid, resource_location,
                                         &self->to_loader, visible, 1);
+    if (self->inner)
+        take_window(self);
     if (slave.finalizePythonInterpreter)
         slave.finalizePythonInterpreter();
     give_back_module_reference(resources);
@@ -776,6 +874,7 @@ EXPORT void fmi2FreeInstance(fmi2Component c)
     if (!self)
         return;
     slave.fmi2FreeInstance(self->inner);
+    drop_window(self);
     free(self->instance_name);
     free(self);
 }
@@ -812,18 +911,62 @@ FORWARD(fmi2Status, fmi2SetupExperiment, (fmi2Component c, fmi2Boolean tolerance
 FORWARD(fmi2Status, fmi2EnterInitializationMode, (fmi2Component c))
 FORWARD(fmi2Status, fmi2ExitInitializationMode, (fmi2Component c))
 FORWARD(fmi2Status, fmi2Terminate, (fmi2Component c))
-FORWARD(fmi2Status, fmi2Reset, (fmi2Component c))
 FORWARD(fmi2Status, fmi2CancelStep, (fmi2Component c))
-FORWARD(fmi2Status, fmi2GetReal, (fmi2Component c, const fmi2ValueReference vr[], size_t n,
-        fmi2Real value[]), vr, n, value)
+
+/* pythonfmu's reset builds a new slave object, which offers a new window. */
+EXPORT fmi2Status fmi2Reset(fmi2Component c)
+{
+    Instance *self = (Instance *)c;
+    if (!self)
+        return fmi2Error;
+    drop_window(self);
+    if (channel_has_offers())
+        channel->take_offer();
+    channel->take(NULL, 0);
+    fmi2Status status = finish(self, slave.fmi2Reset(self->inner));
+    take_window(self);
+    self->last_successful_time = 0.0;
+    self->wants_to_terminate = 0;
+    return status;
+}
+
+EXPORT fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
+                              fmi2Real value[])
+{
+    Instance *self = (Instance *)c;
+    if (!self)
+        return fmi2Error;
+    const SignalWindow *window = self->window;
+    if (window && window->ready && value && window_covers(window, vr, n, window->count)) {
+        for (size_t i = 0; i < n; ++i)
+            value[i] = window->signals[vr[i] - window->first];
+        return fmi2OK;
+    }
+    channel->take(NULL, 0);
+    return finish(self, slave.fmi2GetReal(self->inner, vr, n, value));
+}
+
+EXPORT fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
+                              const fmi2Real value[])
+{
+    Instance *self = (Instance *)c;
+    if (!self)
+        return fmi2Error;
+    const SignalWindow *window = self->window;
+    if (window && value && window_covers(window, vr, n, window->inputs)) {
+        for (size_t i = 0; i < n; ++i)
+            window->signals[vr[i] - window->first] = value[i];
+        return fmi2OK;
+    }
+    channel->take(NULL, 0);
+    return finish(self, slave.fmi2SetReal(self->inner, vr, n, value));
+}
 FORWARD(fmi2Status, fmi2GetInteger, (fmi2Component c, const fmi2ValueReference vr[], size_t n,
         fmi2Integer value[]), vr, n, value)
 FORWARD(fmi2Status, fmi2GetBoolean, (fmi2Component c, const fmi2ValueReference vr[], size_t n,
         fmi2Boolean value[]), vr, n, value)
 FORWARD(fmi2Status, fmi2GetString, (fmi2Component c, const fmi2ValueReference vr[], size_t n,
         fmi2String value[]), vr, n, value)
-FORWARD(fmi2Status, fmi2SetReal, (fmi2Component c, const fmi2ValueReference vr[], size_t n,
-        const fmi2Real value[]), vr, n, value)
 FORWARD(fmi2Status, fmi2SetInteger, (fmi2Component c, const fmi2ValueReference vr[], size_t n,
         const fmi2Integer value[]), vr, n, value)
 FORWARD(fmi2Status, fmi2SetBoolean, (fmi2Component c, const fmi2ValueReference vr[], size_t n,
@@ -877,16 +1020,106 @@ FORWARD(fmi2Status, fmi2SetRealInputDerivatives, (fmi2Component c,
 FORWARD(fmi2Status, fmi2GetRealOutputDerivatives, (fmi2Component c,
         const fmi2ValueReference vr[], size_t n, const fmi2Integer order[], fmi2Real value[]),
         vr, n, order, value)
-FORWARD(fmi2Status, fmi2DoStep, (fmi2Component c, fmi2Real t, fmi2Real h,
-        fmi2Boolean no_set_prior), t, h, no_set_prior)
+/* An exception that left the slave's do_step (it catches every Exception,
+ * so: KeyboardInterrupt, SystemExit, MemoryError), reported as pythonfmu
+ * reports one (master/cosim/slaves.py reads that form) and cleared. Called
+ * with the GIL held. */
+static void report_exception(Instance *self)
+{
+    PyObject *type = NULL, *value = NULL, *traceback = NULL;
+    py.PyErr_Fetch(&type, &value, &traceback);
+    PyObject *repr = value ? py.PyObject_Repr(value) : NULL;
+    const char *text = repr ? py.PyUnicode_AsUTF8(repr) : NULL;
+    char message[MESSAGE_MAX];
+    snprintf(message, sizeof message,
+             "Fatal py exception encountered: [doStep] PyObject_CallMethod\n%s",
+             text ? text : "unknown error");
+    py.PyErr_Clear();
+    if (repr)
+        py.Py_DecRef(repr);
+    if (type)
+        py.Py_DecRef(type);
+    if (value)
+        py.Py_DecRef(value);
+    if (traceback)
+        py.Py_DecRef(traceback);
+    if (self->host.logger)
+        host_log(&self->host, self->instance_name, fmi2Fatal, "logStatusFatal", message);
+}
+
+/* With a window: the slave's do_step called here (the same method that
+ * pythonfmu calls, with the same result: fmi2OK, or fmi2Discard when it
+ * returns False), and its messages forwarded by pythonfmu afterwards. */
+EXPORT fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_set_prior)
+{
+    Instance *self = (Instance *)c;
+    if (!self)
+        return fmi2Error;
+    channel->take(NULL, 0);
+    SignalWindow *window = self->window;
+    if (!window)
+        return finish(self, slave.fmi2DoStep(self->inner, t, h, no_set_prior));
+    PyGILState_STATE gil = py.PyGILState_Ensure();
+    window->time = t;
+    window->step = h;
+    PyObject *result = py.PyObject_CallNoArgs(window->do_step);
+    long code = -1;
+    if (result) {
+        code = py.PyLong_AsLong(result);
+        py.Py_DecRef(result);
+    }
+    if (code < 0)
+        report_exception(self);
+    py.PyGILState_Release(gil);
+    if (code < 0)
+        return finish(self, fmi2Fatal);
+    if (code & 2)
+        /* an empty getReal: pythonfmu forwards the slave's queued messages
+         * after every call it makes */
+        slave.fmi2GetReal(self->inner, NULL, 0, NULL);
+    if (code & 1) {
+        self->last_successful_time = t;
+        self->wants_to_terminate = 1;
+        return finish(self, fmi2Discard);
+    }
+    self->last_successful_time = t + h;
+    return finish(self, fmi2OK);
+}
+
 FORWARD(fmi2Status, fmi2GetStatus, (fmi2Component c, const fmi2StatusKind s,
         fmi2Status *value), s, value)
-FORWARD(fmi2Status, fmi2GetRealStatus, (fmi2Component c, const fmi2StatusKind s,
-        fmi2Real *value), s, value)
+
+/* With a window these are the loader's (pythonfmu's answers, from what its
+ * fmi2DoStep would have recorded). */
+EXPORT fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value)
+{
+    Instance *self = (Instance *)c;
+    if (!self)
+        return fmi2Error;
+    if (self->window && s == fmi2LastSuccessfulTime && value) {
+        *value = self->last_successful_time;
+        return fmi2OK;
+    }
+    channel->take(NULL, 0);
+    return finish(self, slave.fmi2GetRealStatus(self->inner, s, value));
+}
+
+EXPORT fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s,
+                                       fmi2Boolean *value)
+{
+    Instance *self = (Instance *)c;
+    if (!self)
+        return fmi2Error;
+    if (self->window && s == fmi2Terminated && value) {
+        *value = self->wants_to_terminate;
+        return fmi2OK;
+    }
+    channel->take(NULL, 0);
+    return finish(self, slave.fmi2GetBooleanStatus(self->inner, s, value));
+}
+
 FORWARD(fmi2Status, fmi2GetIntegerStatus, (fmi2Component c, const fmi2StatusKind s,
         fmi2Integer *value), s, value)
-FORWARD(fmi2Status, fmi2GetBooleanStatus, (fmi2Component c, const fmi2StatusKind s,
-        fmi2Boolean *value), s, value)
 FORWARD(fmi2Status, fmi2GetStringStatus, (fmi2Component c, const fmi2StatusKind s,
         fmi2String *value), s, value)
 
