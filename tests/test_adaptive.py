@@ -316,6 +316,38 @@ def test_input_defect_goes_as_h_to_the_extrapolation_order_plus_one(extrapolatio
     assert ratio == pytest.approx(nodes(8) / nodes(4), rel=0.1), ratio
 
 
+@pytest.mark.parametrize("extrapolation", [1, 2])
+def test_the_start_up_steps_do_not_set_the_step(extrapolation):
+    """The first p steps are iterated (Algorithm.advance): their inputs
+    agree with the outputs to the start-up tolerance, so their defect is
+    that residual, not the explicit scheme's coupling error, and must not
+    grow H. They and the first extrapolated step are taken at the first H,
+    so that step extrapolates from p + 1 equally spaced points; its defect
+    is the Lagrange remainder on them: within 5 % (measured 0.992 and
+    1.0006) of y(t) - p(t) of the exact coupled solution (the matrix
+    exponential; the iterated history is off only by the inputs' linear
+    interpolation inside the steps)."""
+    h0 = 2 * TICK
+    slaves, alg = adaptive(1e-2, JacobiAlgorithm, "defect", extrapolation, step=h0)
+    alg.initialize()
+    for _ in range(extrapolation + 1):
+        alg.do_step()
+    # (before: the residual, ~1e-14, grew H at the cap, 2 then 4 times h0)
+    assert [h for _, h, _, _ in alg.log] == [h0] * (extrapolation + 1)
+    # the defect of the first extrapolated step against the closed form:
+    # the exact outputs at 0, h0, .. (p + 1) h0, the polynomial through the
+    # first p + 1 of them, at the last; scaled as InputDefect does
+    times = [k * h0 for k in range(extrapolation + 2)]
+    exact_out = np.array([outputs_of_state(exact(t)) for t in times])
+    weights = {1: (-1.0, 2.0), 2: (1.0, -3.0, 3.0)}[extrapolation]
+    predicted = sum(w * y for w, y in zip(weights, exact_out[:-1]))
+    # (x1, v1, F, x2): A's input F, B's inputs x1, v1
+    inputs = [2, 0, 1]
+    scale = np.maximum(np.abs(exact_out[:, inputs]).max(axis=0), 1e-12)
+    closed_form = float(np.max(np.abs(exact_out[-1, inputs] - predicted[inputs]) / scale))
+    assert alg.log[-1][2] == pytest.approx(closed_form, rel=0.05), (alg.log[-1][2], closed_form)
+
+
 def test_a_defect_step_without_rollback_is_never_rejected():
     slaves, alg = adaptive(1e-7, JacobiAlgorithm, "defect", 1, step=64 * TICK, rollback=False)
     run_to_end(alg)
@@ -327,7 +359,7 @@ def test_a_defect_step_without_rollback_is_never_rejected():
 
 
 def test_rollback_when_growing_saves_only_before_a_longer_step():
-    slaves, alg = adaptive(1e-5, JacobiAlgorithm, "defect", 2, step=64 * TICK,
+    slaves, alg = adaptive(1e-3, JacobiAlgorithm, "defect", 2, step=64 * TICK,
                            rollback="growing")
     saves, expected = [0], [0]
     save, step = alg._save, alg.do_step
@@ -338,7 +370,9 @@ def test_rollback_when_growing_saves_only_before_a_longer_step():
 
     def recording_step():
         m, last = alg._ticks(alg.stop - alg.ticks), alg._m_last
-        expected[0] += m > alg.m_min and (last is None or m > last)
+        # (the first two steps, quadratic extrapolation's iterated start-up,
+        # cannot be rejected: nothing saved)
+        expected[0] += len(alg.log) >= 2 and m > alg.m_min and (last is None or m > last)
         return step()
 
     alg._save, alg.do_step = recording_save, recording_step

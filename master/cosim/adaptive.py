@@ -34,7 +34,10 @@ times counted in ticks (t = k * tick, never t += H). Two estimators:
     a step above TOL is rolled back and retried with a smaller H (the state
     is saved before each step), or with ``rollback=False`` only sets the
     next H (``rollback="growing"``: the state is saved, and a step can be
-    retried, only before a step longer than the last one accepted).
+    retried, only before a step longer than the last one accepted). The
+    base's first p steps are iterated (its start-up): their defect is the
+    iteration's residual, so they are taken at the H they come with and do
+    not set the next one.
 
 The controller (:class:`PIController`) is the PI step-size controller of
 Gustafsson (1988) in the form of Hairer & Wanner II, section IV.2: with
@@ -333,12 +336,15 @@ class AdaptiveAlgorithm(Driver):
         self.ticks += m
         return _point(self.base, self.ticks * self.tick), report
 
-    def _accept(self, m, r):
+    def _accept(self, m, r, steer=True):
+        """Record an accepted step of m ticks with r = estimate / TOL (None:
+        no estimate); the next H from r unless ``steer`` is false."""
         h = m * self.tick
         self.h_used = (h, h) if self.h_used is None else (min(self.h_used[0], h),
                                                           max(self.h_used[1], h))
         if r is not None:
             self.error_estimate = max(self.error_estimate, r * self.tolerance)
+        if r is not None and steer:
             # a step that was the wanted H rounded down to whole ticks grows
             # from the wanted H: from the step taken, a factor below
             # (m + 1) / m would never reach the next tick
@@ -359,13 +365,25 @@ class AdaptiveAlgorithm(Driver):
         self._accept(m, r)
         return AdaptiveReport((point,), 0, estimate, report.iterations)
 
+    def _start_up(self):
+        """The base's next step is one of its first p, iterated (Algorithm.
+        advance: its history is shorter than the extrapolation needs)."""
+        return len(next(iter(self.base.extrapolators.values())).history) \
+            <= self.base.extrapolation
+
     def _defect_step(self):
         remaining = self.stop - self.ticks
         m = self._ticks(remaining)
+        # an iterated start-up step has no input defect: what error() finds
+        # is the iteration's residual (below the start-up tolerance), not
+        # the explicit scheme's coupling error; it is taken as it comes and
+        # leaves H as it was (grown from it, the first extrapolated step was
+        # tried at 2^p times the first H and from unequal spacings)
+        start_up = self._start_up()
         # at step_min (or a last step shorter than it) there is no smaller
         # step to retry with: no state to save
         states = None
-        if self.rollback and m > self.m_min and (
+        if self.rollback and m > self.m_min and not start_up and (
                 self.rollback is True or self._m_last is None or m > self._m_last):
             states = self._save()
         start, rejected = self.ticks, 0
@@ -389,7 +407,7 @@ class AdaptiveAlgorithm(Driver):
         self.rejected += rejected
         self._m_last = m
         self.defect.accept()
-        self._accept(m, r)
+        self._accept(m, r, steer=not start_up)
         if rejected:
             self.h_wanted = min(self.h_wanted, m * self.tick)
         return AdaptiveReport((point,), rejected, r * self.tolerance, report.iterations)
