@@ -332,7 +332,8 @@ def test_the_start_up_steps_do_not_set_the_step(extrapolation):
     alg.initialize()
     for _ in range(extrapolation + 1):
         alg.do_step()
-    # (before: the residual, ~1e-14, grew H at the cap, 2 then 4 times h0)
+    # (before: the residual, 8e-16 and 3e-13 here, grew H at the cap, to 2
+    # then 4 times h0)
     assert [h for _, h, _, _ in alg.log] == [h0] * (extrapolation + 1)
     # the defect of the first extrapolated step against the closed form:
     # the exact outputs at 0, h0, .. (p + 1) h0, the polynomial through the
