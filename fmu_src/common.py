@@ -34,6 +34,7 @@ forwards errors and warnings to the host whether or not logging is on, the
 rest only with loggingOn = true. A successful start logs, at fmi2OK, the
 sub-step and the largest stable step.
 """
+import contextvars
 import ctypes
 import functools
 import dataclasses
@@ -195,6 +196,30 @@ def refuse(message):
     _channel.refuse(message.encode("utf-8", "replace"))
 
 
+def all_finite(values):
+    """Whether the float array ``values`` (a few dozen at most) is finite:
+    a NaN or inf makes the sum of its list non-finite, and a finite sum that
+    overflows is sorted out by the element test (at this size the list's
+    sum is a few times cheaper than a numpy reduction)."""
+    return math.isfinite(sum(values.tolist())) or bool(np.isfinite(values).all())
+
+
+def quiet_context():
+    """A context (contextvars) in which numpy's floating-point warnings are
+    off, for the model's sub-steps: a non-finite result is reported through
+    the FMU's log, with the time, and numpy's warnings would only add noise.
+    numpy >= 2 keeps its error state in a context variable, so it is set
+    once here and a step only enters the context (a fraction of a
+    microsecond, against a few for np.errstate), leaving the host's own
+    numpy settings alone. With an older numpy: None (a step then uses
+    np.errstate)."""
+    if int(np.__version__.split(".")[0]) < 2:
+        return None
+    context = contextvars.copy_context()
+    context.run(np.seterr, all="ignore")
+    return context
+
+
 def describe_error(exc):
     """The project's errors carry a complete message; others get their type too."""
     return str(exc) if isinstance(exc, VrcosimError) else f"{type(exc).__name__}: {exc}"
@@ -233,6 +258,7 @@ class ModelSlave(Fmi2Slave):
         self._start_time = 0.0
         self._start_key = None
         self._window = None                 # SignalWindow, set below
+        self._quiet = quiet_context()
         self._initializing = False
         # fixed parameters are locked once exitInitializationMode was called
         self._parameters_locked = False
@@ -335,9 +361,8 @@ class ModelSlave(Fmi2Slave):
     def _read_inputs(self, when=None):
         """The inputs, shape (len(inputs), tires); a non-finite one raises,
         ``when`` (if given) opening the message."""
-        u = self._input_values.reshape(len(self.inputs), -1).copy()
-        # the sum first: one reduction (as in _check_finite)
-        if not math.isfinite(np.add.reduce(self._input_values)) and not np.isfinite(u).all():
+        u = self._input_values.copy().reshape(len(self.inputs), -1)
+        if not all_finite(self._input_values):
             i, j = np.argwhere(~np.isfinite(u))[0]
             name = self.inputs[i].names[j]
             raise SimulationError(_when(when, f"input {name} = {float(u[i, j])!r} is not finite"))
@@ -345,9 +370,7 @@ class ModelSlave(Fmi2Slave):
 
     def _check_finite(self, when=None):
         values = self._output_values
-        # a NaN or inf output makes the sum non-finite (the sum of finite
-        # outputs overflowing is sorted out by the element test)
-        if not math.isfinite(np.add.reduce(values)) and not np.isfinite(values).all():
+        if not all_finite(values):
             i = int(np.flatnonzero(~np.isfinite(values))[0])
             name = [n for sig in self.outputs for n in sig.names][i]
             raise SimulationError(_when(when, f"output {name} = {float(values[i])!r} is not "
@@ -359,8 +382,7 @@ class ModelSlave(Fmi2Slave):
     def state_is_finite(self):
         """Whether the model's state is finite beyond what the outputs show;
         a slave whose outputs already cover its whole state overrides it."""
-        a = self.model.state.a
-        return math.isfinite(np.add.reduce(a)) or bool(np.isfinite(a).all())
+        return all_finite(self.model.state.a)
 
     @property
     def time(self):
@@ -587,17 +609,14 @@ class ModelSlave(Fmi2Slave):
         if h != h_old:
             # a new sub-step size restarts the counter where the old one ended
             t_base, n = now, 0
-        prev = self._prev
         try:
-            # a non-finite result is reported below through the FMI log, with
-            # the time; numpy's overflow warnings would only add noise
-            with np.errstate(all="ignore"):
-                for j in range(1, k):
-                    frac = j / k
-                    result = self.substep(h, t_base + (n + j - 1) * h,
-                                          (1.0 - frac) * prev + frac * new)
-                # the last sub-step ends at t + H, where the input is ``new``
-                result = self.substep(h, t_base + (n + k - 1) * h, new)
+            # a non-finite result is reported below through the FMU's log,
+            # with the time (quiet_context)
+            if self._quiet is not None:
+                result = self._quiet.run(self._substeps, k, h, t_base, n, new)
+            else:
+                with np.errstate(all="ignore"):
+                    result = self._substeps(k, h, t_base, n, new)
             self._clock = (t_base, n + k, h)
             self._prev = new
             t = t_base + (n + k) * h
@@ -608,6 +627,17 @@ class ModelSlave(Fmi2Slave):
             self._failure = message if message.startswith("at t = ") else \
                 f"at t = {t_end:.9g} s: {message}"
             raise
+
+    def _substeps(self, k, h, t_base, n, new):
+        """The k sub-steps of h (s) of a step whose inputs end at ``new``;
+        the sub-steps before the last get the inputs interpolated from the
+        last communication point's."""
+        prev = self._prev
+        for j in range(1, k):
+            frac = j / k
+            self.substep(h, t_base + (n + j - 1) * h, (1.0 - frac) * prev + frac * new)
+        # the last sub-step ends at t + H, where the input is ``new``
+        return self.substep(h, t_base + (n + k - 1) * h, new)
 
     # -- FMU state -----------------------------------------------------------------
     def _get_fmu_state(self):
