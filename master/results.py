@@ -83,9 +83,20 @@ class Recorder:
     def append_row(self, row):
         """Append a full row given as a float sequence in COLUMNS order."""
         self._table[self.count] = row
+        self._appended(row[0])
+
+    def append_at(self, t, values):
+        """Append the row of time ``t`` (s) and ``values``, the columns after
+        time (a float array in COLUMNS order)."""
+        row = self._table[self.count]
+        row[0] = t
+        row[1:] = values
+        self._appended(t)
+
+    def _appended(self, t):
         self.count += 1
         if self.progress is not None:
-            self.progress.update(row[0])
+            self.progress.update(t)
         if self.sink is not None and self.sink.due(self.count - self._drained):
             self.drain()
 

@@ -390,12 +390,11 @@ def snapshot(slaves, alg):
     """Every slave's state and the master's (extrapolation history, last
     values read and set), as bytes."""
     out = [(s.s.tobytes(), s.u_prev.tobytes(), s.u.tobytes(), s.clock) for s in slaves.values()]
-    history, latest, exchanged, applied, scale = alg.base.get_state()
+    (values, abscissae), latest, exchanged, applied, scale = alg.base.get_state()
+    out.append(([v.tobytes() for v in values], abscissae))
     for name in slaves:
-        values, abscissae = history[name]
-        out.append(([v.tobytes() for v in values], abscissae, latest[name].values.tobytes(),
-                    exchanged[name].tobytes(), applied[name].tobytes(),
-                    scale[name].tobytes()))
+        out.append((latest[name].values.tobytes(), exchanged[name].tobytes(),
+                    applied[name].tobytes(), scale[name].tobytes()))
     return out
 
 
@@ -512,6 +511,44 @@ def test_a_whole_run_integrated_at_once_is_the_ledger_to_the_bit():
     assert residual[-1].tobytes() == ledger.residual.tobytes()
     assert throughput[-1].tobytes() == ledger.throughput.tobytes()
     assert indicator.tolist() == indicators and ledger.indicator_max == indicator.max()
+
+
+@pytest.mark.parametrize("vehicles", [1, 3])
+def test_the_energy_observer_is_a_ledger_fed_point_by_point_to_the_bit(vehicles):
+    """EnergyObserver keeps each point's exchanged outputs and applied inputs
+    and computes the powers of the whole run at the end (BondPowers.powers on
+    stacked points): its summary against an EnergyLedger fed the same points
+    one by one, every number equal; three vehicles make the pavement's side
+    an index array across the convoy's ports (one vehicle: whole rows)."""
+    from types import SimpleNamespace
+    from master.cosim.adaptive import Point
+    from master.cosim.observers import EnergyObserver
+    from master.coupling import convoy_bonds, convoy_connections
+    rng = np.random.default_rng(11)
+    conns = convoy_connections(vehicles)
+    outputs_of, input_names = {}, {}
+    for c in conns:
+        outputs_of.setdefault(c.source, [])
+        if c.output not in outputs_of[c.source]:
+            outputs_of[c.source].append(c.output)
+        input_names.setdefault(c.target, ())
+        input_names[c.target] += (c.input,)
+    algorithm = SimpleNamespace(outputs_of=outputs_of, input_names=input_names)
+    bonds = convoy_bonds(vehicles)
+    observer = EnergyObserver(bonds, algorithm, 30)
+    ledger = EnergyLedger(BondPowers(bonds, outputs_of, input_names))
+    times = np.cumsum(rng.integers(1, 4, 30)) * TICK
+    for k, t in enumerate(times):
+        exchanged = {n: rng.normal(size=len(o)) * 1e3 for n, o in outputs_of.items()}
+        applied = {n: rng.normal(size=len(i)) for n, i in input_names.items()}
+        (observer.start if k == 0 else observer.observe)(Point(t, {}, exchanged, applied))
+        (ledger.start if k == 0 else ledger.add)(t, exchanged, applied)
+    summary = observer.summary()
+    force_side = observer.sides[0]
+    assert summary[f"energy_{force_side}_J"] == ledger.energy["force"].tolist()
+    assert summary["energy_residual_bonds_J"] == ledger.residual.tolist()
+    assert summary["energy_exchanged_J"] == float(ledger.throughput.sum())
+    assert summary["energy_indicator_max"] == ledger.indicator_max
 
 
 def test_pi_controller():

@@ -56,6 +56,7 @@ whose ``points`` are the accepted communication points, for the observers.
 """
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -69,19 +70,19 @@ DEFAULT_MIN_TICKS = 1
 DEFAULT_MAX_TICKS = 16
 
 
-@dataclass(frozen=True)
-class Point:
+class Point(NamedTuple):
     """One accepted communication point: time (s), what was read
     ({slave: OutputValues}), the exchanged outputs and the inputs set on
-    each slave for the step that ended there ({slave: array})."""
+    each slave for the step that ended there ({slave: array}). A named
+    tuple: one is made per macro step, at a fraction of a frozen
+    dataclass's cost."""
     time: float
     latest: dict
     exchanged: dict
     applied: dict
 
 
-@dataclass(frozen=True)
-class AdaptiveReport:
+class AdaptiveReport(NamedTuple):
     points: tuple
     rejected: int = 0
     estimate: float | None = None     #: normalized error estimate of the accepted step
@@ -368,8 +369,7 @@ class AdaptiveAlgorithm(Driver):
     def _start_up(self):
         """The base's next step is one of its first p, iterated (Algorithm.
         advance: its history is shorter than the extrapolation needs)."""
-        return len(next(iter(self.base.extrapolators.values())).history) \
-            <= self.base.extrapolation
+        return self.base.history_length <= self.base.extrapolation
 
     def _defect_step(self):
         remaining = self.stop - self.ticks

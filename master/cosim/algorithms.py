@@ -98,27 +98,34 @@ class Extrapolator:
         #: lagrange_weights by the points' distances to ``at`` (integer
         #: abscissae: the weights depend on those alone, exactly)
         self._weights = {}
+        #: whether every abscissa in the history is an int
+        self._integer = True
 
     def push(self, values, at):
         self.history = [np.array(values, dtype=float)] + self.history[:self.order]
         self.abscissae = [at] + self.abscissae[:self.order]
+        # once false it stays so until set_state: the weights are then
+        # computed afresh, the same numbers the cache would give
+        self._integer = self._integer and type(at) is int
 
     def predict(self, at):
         """Estimate at abscissa ``at``; lower order while the history is short."""
-        order = min(self.order, len(self.history) - 1)
+        history = self.history
+        order = self.order if len(history) > self.order else len(history) - 1
         if order == 0:
-            return self.history[0]
+            return history[0]
         abscissae = self.abscissae[:order + 1]
-        if type(at) is int and all(type(x) is int for x in abscissae):
+        if self._integer and type(at) is int:
             key = tuple([at - x for x in abscissae])
             weights = self._weights.get(key)
             if weights is None:
                 weights = self._weights[key] = lagrange_weights(abscissae, at)
         else:
             weights = lagrange_weights(abscissae, at)
-        estimate = weights[0] * self.history[0]
-        for w, y in zip(weights[1:], self.history[1:]):
-            estimate += w * y
+        estimate = weights[0] * history[0]
+        estimate += weights[1] * history[1]
+        if order == 2:
+            estimate += weights[2] * history[2]
         return estimate
 
     def get_state(self):
@@ -128,6 +135,7 @@ class Extrapolator:
         history, abscissae = state
         self.history = [h.copy() for h in history]
         self.abscissae = list(abscissae)
+        self._integer = all([type(x) is int for x in self.abscissae])
 
 
 class Algorithm:
@@ -189,7 +197,13 @@ class Algorithm:
             self.read_of[name] += tuple(o for o in outs if o not in self.read_of[name])
         self._read_index = {name: {o: i for i, o in enumerate(outs)}
                             for name, outs in self.read_of.items()}
-        self.extrapolators = {name: Extrapolator(extrapolation) for name in self.slaves}
+        #: one history of every slave's exchanged outputs joined (slave
+        #: order, ``_parts`` slices it): one extrapolation a step for all
+        self.extrapolator = Extrapolator(extrapolation)
+        self._parts, start = {}, 0
+        for name in self.slaves:
+            self._parts[name] = slice(start, start + len(self.outputs_of[name]))
+            start += len(self.outputs_of[name])
         #: {slave: OutputValues} of everything read at the last step
         self.latest = {}
         #: {slave: array of the exchanged outputs (outputs_of order)} at the last step
@@ -205,17 +219,28 @@ class Algorithm:
     def _read(self, name):
         names = self.read_of[name]
         values = np.asarray(self.slaves[name].get_outputs(names), dtype=float)
-        # one reduction first; the element test only when the sum is not finite
-        if not math.isfinite(np.add.reduce(values)) and not np.isfinite(values).all():
+        # the sum of the list first (cheaper than a reduction at this size);
+        # the element test only when it is not finite
+        if not math.isfinite(sum(values.tolist())) and not np.isfinite(values).all():
             bad = names[int(np.flatnonzero(~np.isfinite(values))[0])]
             raise SimulationError(f"{name}: output {bad} is not finite", None)
         self.latest[name] = OutputValues(names, values, self._read_index[name])
         self.exchanged[name] = exchanged = values[:len(self.outputs_of[name])]
         return exchanged
 
+    @property
+    def history_length(self):
+        """Communication points in the extrapolation's history."""
+        return len(self.extrapolator.history)
+
+    def _joined(self):
+        """The exchanged outputs of every slave, joined in slave order."""
+        return np.concatenate([self.exchanged[name] for name in self.slaves])
+
     def initialize(self):
         for name in self.slaves:
-            self.extrapolators[name].push(self._read(name), 0)
+            self._read(name)
+        self.extrapolator.push(self._joined(), 0)
         # the start is consistent: each input holds the output it is connected to
         for name in self.slaves:
             inputs = self.gathered(name, self.exchanged)
@@ -243,14 +268,14 @@ class Algorithm:
             self.applied[target] = inputs
 
     def _predicted(self, at):
-        return {name: self.extrapolators[name].predict(at) for name in self.slaves}
+        joined = self.extrapolator.predict(at)
+        return {name: joined[part] for name, part in self._parts.items()}
 
     def _finish(self, at, coupled=False):
         if coupled:
             # the scales only serve the convergence test of coupled steps
             self._update_scale()
-        for name in self.slaves:
-            self.extrapolators[name].push(self.exchanged[name], at)
+        self.extrapolator.push(self._joined(), at)
 
     def do_step(self, n):
         """Advance from t_n to t_{n+1}; returns a StepReport."""
@@ -261,7 +286,7 @@ class Algorithm:
         extrapolation (module docstring); returns a StepReport. While the
         history is shorter than the extrapolation needs, the step is coupled
         (class docstring)."""
-        if len(next(iter(self.extrapolators.values())).history) <= self.extrapolation:
+        if self.history_length <= self.extrapolation:
             return self._coupled_step(t, h, at, self.startup_tolerance,
                                       self.startup_max_iterations)
         return self._explicit_step(t, h, at)
@@ -269,14 +294,13 @@ class Algorithm:
     def get_state(self):
         """The master's own state (extrapolation history, last values read and
         set, scales): with the slaves' states, what a rollback restores."""
-        return ({name: e.get_state() for name, e in self.extrapolators.items()},
+        return (self.extrapolator.get_state(),
                 dict(self.latest), dict(self.exchanged), dict(self.applied),
                 {name: s.copy() for name, s in self.scale.items()})
 
     def set_state(self, state):
-        extrapolators, latest, exchanged, applied, scale = state
-        for name, e in self.extrapolators.items():
-            e.set_state(extrapolators[name])
+        extrapolator, latest, exchanged, applied, scale = state
+        self.extrapolator.set_state(extrapolator)
         self.latest, self.exchanged, self.applied = dict(latest), dict(exchanged), dict(applied)
         self.scale = {name: s.copy() for name, s in scale.items()}
 

@@ -53,12 +53,16 @@ class BondPowers:
                         for fs, vs, where, *rest in self._groups]
 
     def powers(self, exchanged, applied):
-        """The power per bond (W), shape (2, len(bonds)): the force side's
-        sign * F_out * v_in, then the velocity side's sign * F_in * v_out."""
-        out = np.empty((2, len(self.bonds)))
+        """The power per bond (W), shape (..., 2, len(bonds)): the force
+        side's sign * F_out * v_in, then the velocity side's sign * F_in *
+        v_out; ``exchanged`` and ``applied`` hold one point's arrays, or
+        points stacked along a first axis (the same products, element by
+        element)."""
+        lead = np.shape(next(iter(exchanged.values())))[:-1]
+        out = np.empty(lead + (2, len(self.bonds)))
         for fs, vs, where, sign, f_out, v_in, v_out, f_in in self._groups:
-            out[0, where] = sign * exchanged[fs][f_out] * applied[fs][v_in]
-            out[1, where] = sign * applied[vs][f_in] * exchanged[vs][v_out]
+            out[..., 0, where] = sign * exchanged[fs][..., f_out] * applied[fs][..., v_in]
+            out[..., 1, where] = sign * applied[vs][..., f_in] * exchanged[vs][..., v_out]
         return out
 
 

@@ -52,15 +52,14 @@ class RecordingObserver:
         self._layout = self._gather = None
 
     def observe(self, t, values):
-        layout = tuple(getattr(values[src], "names", None) for src in self.outputs)
+        read = [values[src] for src in self.outputs]
+        layout = [getattr(v, "names", None) for v in read]
         if None in layout:
-            row = [t] + [values[src][name] for src, name in self.sources]
-        else:
-            if layout != self._layout:
-                self._layout, self._gather = layout, self._gather_index(layout)
-            joined = np.concatenate([values[src].values for src in self.outputs])
-            row = [t] + joined[self._gather].tolist()
-        self.recorder.append_row(row)
+            self.recorder.append_row([t] + [values[src][name] for src, name in self.sources])
+            return
+        if layout != self._layout:
+            self._layout, self._gather = layout, self._gather_index(layout)
+        self.recorder.append_at(t, np.concatenate([v.values for v in read])[self._gather])
 
     def _gather_index(self, layout):
         """Positions of the columns after time in the slaves' read arrays
@@ -99,22 +98,39 @@ class EnergyObserver:
         self.columns = ("time",) + tuple(f"E_{side}_{label}" for side in self.sides
                                          for label in self.powers.labels) + tuple(
             f"residual_{label}" for label in self.powers.labels)
-        # per point only the powers are kept; the energies are integrated
-        # when asked for (energy.integrate: the same numbers as a ledger
-        # fed point by point, a few numpy calls fewer per step)
+        # per point only the bonds' sides' exchanged outputs and applied
+        # inputs are kept; the powers and energies are computed for the
+        # whole run when asked for (BondPowers.powers on the stacked points,
+        # energy.integrate: the same numbers as a ledger fed point by point,
+        # with two row copies per slave and step)
+        self.capacity = capacity
         self._times = np.zeros(capacity)
-        self._powers = np.zeros((capacity, 2, len(self.powers.bonds)))
+        self._exchanged = self._applied = None
         self.count = 0
 
     def observe(self, point):
-        self._times[self.count] = point.time
-        self._powers[self.count] = self.powers.powers(point.exchanged, point.applied)
-        self.count += 1
+        if self._exchanged is None:
+            self._exchanged, self._applied = (
+                {slave: np.zeros((self.capacity, len(values[slave])))
+                 for slave in self.powers.sides}
+                for values in (point.exchanged, point.applied))
+        count = self.count
+        self._times[count] = point.time
+        for slave in self.powers.sides:
+            self._exchanged[slave][count] = point.exchanged[slave]
+            self._applied[slave][count] = point.applied[slave]
+        self.count = count + 1
 
     start = observe
 
     def _integrated(self):
-        return integrate(self._times[:self.count], self._powers[:self.count])
+        k = self.count
+        if self._exchanged is None:
+            powers = np.zeros((0, 2, len(self.powers.bonds)))
+        else:
+            powers = self.powers.powers({s: a[:k] for s, a in self._exchanged.items()},
+                                        {s: a[:k] for s, a in self._applied.items()})
+        return integrate(self._times[:k], powers)
 
     def history(self):
         energy, residual, _, _ = self._integrated()

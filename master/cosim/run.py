@@ -303,8 +303,7 @@ def run_cosim(config, algorithm="jacobi", step=None, extrapolation=None, fmu_dir
             initialize(slaves, start, inputs)
             first = driver.initialize()
             if start == "fmpy-ssp":
-                for extrapolator in alg.extrapolators.values():
-                    extrapolator.set_state(([np.zeros_like(extrapolator.history[0])], [0]))
+                alg.extrapolator.set_state(([np.zeros_like(alg.extrapolator.history[0])], [0]))
             observer.observe(0.0, first.latest)
             energy.start(first)
             while not driver.finished:

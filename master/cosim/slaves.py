@@ -22,7 +22,7 @@ from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2Real, fmi2True,
-                       fmi2ValueReference)
+                       fmi2ValueReference, fmi2Warning)
 from fmpy import calloc, free
 
 from vrcommon.errors import ParameterError, SimulationError
@@ -90,6 +90,13 @@ class FMUSlave:
             raise
         self._vr_cache = {}
         self._buffers = {}
+        # a step's calls go to the FMU's functions directly (the argument
+        # types fmpy declared on them), the status checked here as fmpy's
+        # wrapper would: a few us less per call than through the wrapper
+        self._component = self.fmu.component
+        dll = self.fmu.dll
+        self._get_real, self._set_real, self._step = (dll.fmi2GetReal, dll.fmi2SetReal,
+                                                      dll.fmi2DoStep)
 
     # -- errors and logging ------------------------------------------------------
     def _on_log(self, _env, _instance, status, category, message):
@@ -113,11 +120,22 @@ class FMUSlave:
         try:
             return getattr(self.fmu, function)(*args, **kwargs)
         except FMICallException as exc:
-            detail = self.last_error()
-            if function.startswith("fmi2"):         # the fmpy method's name
-                function = function[4].lower() + function[5:]
-            raise SimulationError(f"{self.name}: {function} failed at t = {self.time:.6g} s"
-                                  + (f": {detail}" if detail else f" ({exc})"), self.time) from None
+            self._failed(function, exc)
+
+    def _failed(self, function, exc):
+        """Raise the SimulationError of a failed call: ``function`` the fmpy
+        method's name, ``exc`` fmpy's exception (or what stands for it)."""
+        detail = self.last_error()
+        if function.startswith("fmi2"):         # the fmpy method's name
+            function = function[4].lower() + function[5:]
+        raise SimulationError(f"{self.name}: {function} failed at t = {self.time:.6g} s"
+                              + (f": {detail}" if detail else f" ({exc})"), self.time) from None
+
+    def _checked(self, status, function):
+        """A direct call's status, checked as fmpy's wrapper does (above
+        fmi2Warning fails)."""
+        if status > fmi2Warning:
+            self._failed(function, FMICallException(function=function, status=status))
 
     # -- set-up ---------------------------------------------------------------------
     def _refs(self, names):
@@ -172,17 +190,17 @@ class FMUSlave:
         """Set the Real inputs ``names`` (a tuple) to ``values``."""
         refs, buffer, view = self._buffer(names)
         view[:] = values
-        self._call("fmi2SetReal", self.fmu.component, refs, len(view), buffer)
+        self._checked(self._set_real(self._component, refs, len(view), buffer), "fmi2SetReal")
 
     def get_outputs(self, names):
         """The Real variables ``names`` (a tuple) as a new float array."""
         refs, buffer, view = self._buffer(names)
-        self._call("fmi2GetReal", self.fmu.component, refs, len(view), buffer)
+        self._checked(self._get_real(self._component, refs, len(view), buffer), "fmi2GetReal")
         return view.copy()
 
     def do_step(self, t, h):
         self.time = t
-        self._call("fmi2DoStep", self.fmu.component, t, h, fmi2True)
+        self._checked(self._step(self._component, t, h, fmi2True), "fmi2DoStep")
         self.time = t + h
 
     def get_state(self):
