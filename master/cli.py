@@ -71,6 +71,13 @@ def _add_cosim_args(p):
     _add_fmu_dir(p)
 
 
+def _add_weighting_arg(p, when):
+    from .cosim.adaptive import WEIGHTINGS
+    p.add_argument("--defect-weighting", choices=WEIGHTINGS,
+                   help=f"{when}: each input over its own scale (input, default) or a "
+                        "tire's zc, vzc as the tire force kt dzc + ct dvzc they make (force)")
+
+
 def _add_adaptive_args(p):
     from .cosim.adaptive import ESTIMATORS
     p.add_argument("--adaptive", type=float, metavar="TOL",
@@ -80,6 +87,7 @@ def _add_adaptive_args(p):
                    help="with --adaptive: step doubling with rollback (richardson, default), "
                         "the power-bond energy residual (energy, no rollback) or the input "
                         "defect (defect: no extra step, rollback)")
+    _add_weighting_arg(p, "with --adaptive --estimator defect")
     p.add_argument("--step-min", type=float, metavar="H",
                    help="with --adaptive: smallest H (s), a multiple of dt (default dt)")
     p.add_argument("--step-max", type=float, metavar="H",
@@ -202,10 +210,12 @@ def _cosim_options(args):
 
 
 def _adaptive_options(args):
-    """run_cosim's adaptive, estimator, step_min, step_max from --adaptive
-    TOL, --estimator, --step-min, --step-max (the last three need the first)."""
+    """run_cosim's adaptive, estimator, step_min, step_max, defect_weighting
+    from --adaptive TOL, --estimator, --step-min, --step-max,
+    --defect-weighting (the last four need the first)."""
     if args.adaptive is None:
-        given = [f"--{name.replace('_', '-')}" for name in ("estimator", "step_min", "step_max")
+        given = [f"--{name.replace('_', '-')}" for name in ("estimator", "step_min", "step_max",
+                                                            "defect_weighting")
                  if getattr(args, name) is not None]
         if given:
             raise ParameterError(f"{given[0]} needs --adaptive TOL (the error-controlled step)")
@@ -213,6 +223,8 @@ def _adaptive_options(args):
     options = dict(adaptive=args.adaptive, step_min=args.step_min, step_max=args.step_max)
     if args.estimator is not None:
         options["estimator"] = args.estimator
+    if args.defect_weighting is not None:
+        options["defect_weighting"] = args.defect_weighting
     return options
 
 
@@ -321,6 +333,8 @@ def cmd_verify(args):
     if args.extrapolation is not None and not (args.adaptive or args.work_precision):
         raise ParameterError("--extrapolation sets the adaptive runs' scheme: it needs "
                              "--adaptive or --work-precision")
+    if args.defect_weighting is not None and not args.adaptive:
+        raise ParameterError("--defect-weighting is the defect estimator's: it needs --adaptive")
     scheme = (v.ADAPTIVE_SCHEME if args.extrapolation is None
               else (v.ADAPTIVE_SCHEME[0], args.extrapolation))
     if args.work_precision:
@@ -330,6 +344,7 @@ def cmd_verify(args):
     say = None if args.json else lambda text: print(f"  {text}", file=sys.stderr, flush=True)
     if args.adaptive:
         result = v.verify_adaptive(config, tolerances, estimators, scheme, fmu_dir=args.fmu_dir,
+                                   defect_weighting=args.defect_weighting or "input",
                                    progress=say and (lambda e: say(
                                        f"adaptive {e['estimator']} TOL {e['tolerance']:g}: "
                                        f"estimate {e['estimate']:.2e}, true ab "
@@ -540,6 +555,7 @@ def build_parser():
     p.add_argument("--extrapolation", type=int, choices=list(EXTRAPOLATION_WEIGHTS),
                    help="with --adaptive or --work-precision: the adaptive runs' Jacobi "
                         "extrapolation order (default 1)")
+    _add_weighting_arg(p, "with --adaptive: the defect estimator's weighting")
     p.add_argument("--out", metavar="DIR",
                    help="--work-precision: folder of work_precision.csv, .md, .png "
                         "(default work-precision)")

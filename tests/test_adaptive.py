@@ -18,7 +18,8 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from master.cosim.adaptive import AdaptiveAlgorithm, FixedSteps, PIController
+from master.cosim.adaptive import (AdaptiveAlgorithm, FixedSteps, InputDefect, PIController,
+                                  TireWeight, tire_weights)
 from master.cosim.algorithms import GaussSeidelAlgorithm, IterativeAlgorithm, JacobiAlgorithm
 from master.cosim.energy import BondPowers, EnergyLedger, integrate
 from master.coupling import Connection, PowerBond
@@ -349,6 +350,180 @@ def test_the_start_up_steps_do_not_set_the_step(extrapolation):
     assert alg.log[-1][2] == pytest.approx(closed_form, rel=0.05), (alg.log[-1][2], closed_form)
 
 
+#: slave B of the oscillator is a "tire": F = kc (x2 - x1) + cc (v2 - v1)
+#: from its inputs x1 (m), v1 (m/s), as Ft from zc, vzc
+B_AS_TIRE = {"B": (TireWeight("x1", "v1", "F", KC, CC),)}
+
+
+class Silent:
+    """A slave the closed-form defect tests never step."""
+
+
+def two_tire_base():
+    """A Jacobi base over a "vehicle" with tires 1, 2 (inputs zc<i> (m),
+    vzc<i> (m/s), outputs Ft<i> (N)) and a "pavement" (inputs Ft<i>,
+    outputs zc<i>, vzc<i>), never stepped: the tests set what was read
+    (exchanged) and what was set (applied) themselves."""
+    conns = ([Connection("vehicle", f"Ft{i}", "pavement", f"Ft{i}") for i in (1, 2)]
+             + [Connection("pavement", n, "vehicle", n)
+                for n in ("zc1", "zc2", "vzc1", "vzc2")])
+    return JacobiAlgorithm({"vehicle": Silent(), "pavement": Silent()}, conns, TICK)
+
+
+def set_step(base, ft, zc, vzc, ft_set, zc_set, vzc_set):
+    """What was read after a step (ft (N), zc (m), vzc (m/s) per tire) and
+    what the master had set for its end."""
+    base.exchanged = {"vehicle": np.array(ft, float),
+                      "pavement": np.concatenate([zc, vzc]).astype(float)}
+    base.applied = {"vehicle": np.concatenate([zc_set, vzc_set]).astype(float),
+                    "pavement": np.array(ft_set, float)}
+
+
+def test_the_force_weighted_defect_is_the_tire_force_of_the_surface_defects():
+    """Closed form: tire i's surface defects dzc_i (m), dvzc_i (m/s) count as
+    |kt_i dzc_i + ct_i dvzc_i| / s_F,i (s_F,i the largest |Ft_i| read so
+    far), the pavement's inputs Ft_i as |dFt_i| / s_Ft,i; with "input" the
+    same step is the largest |d| / s over the six inputs."""
+    kt, ct = (1.0e6, 2.0e6), (500.0, 1000.0)           # N/m, N s/m
+    tires = {"vehicle": tuple(TireWeight(f"zc{i}", f"vzc{i}", f"Ft{i}", kt[i - 1], ct[i - 1])
+                              for i in (1, 2))}
+    base = two_tire_base()
+    force = InputDefect(base, 1e-12, "force", tires)
+    plain = InputDefect(base, 1e-12)
+    # the start: forces 1000, 4000 N, surface 1e-3, 2e-3 m, rates 0.05, 0.1 m/s
+    start = ([1000.0, 4000.0], [1e-3, 2e-3], [0.05, 0.1])
+    set_step(base, *start, *start)
+    for defect in (force, plain):
+        defect.start(base)
+        assert defect.error(base) == 0.0
+    # a step: tire 1's zc and vzc defects add up in its force (same sign of
+    # kt dzc and ct dvzc), tire 2's nearly cancel; the pavement's Ft2 is off
+    # by 2 N
+    dz, dv = (2e-6, 4e-6), (1e-3, -7.9e-3)              # m, m/s
+    ft, zc, vzc = [1200.0, 3000.0], [1.5e-3, 2.5e-3], [0.06, 0.08]
+    set_step(base, ft, zc, vzc, [1200.0, 3002.0],
+             [zc[0] - dz[0], zc[1] - dz[1]], [vzc[0] - dv[0], vzc[1] - dv[1]])
+    # force scales: max(1000, 1200) and max(4000, 3000) N
+    tire = [abs(kt[0] * dz[0] + ct[0] * dv[0]) / 1200.0,      # (2 + 0.5) N / 1200 N
+            abs(kt[1] * dz[1] + ct[1] * dv[1]) / 4000.0]      # (8 - 7.9) N / 4000 N
+    # the pavement's input Ft2 (the vehicle's output, 3000 N read, 3002 N
+    # set): 2 N over its scale, max(4000, 3000) N
+    pavement = 2.0 / 4000.0
+    assert force.error(base) == pytest.approx(max(max(tire), pavement), rel=1e-12)
+    inputs = max(dz[0] / 1.5e-3, dz[1] / 2.5e-3, dv[0] / 0.06, abs(dv[1]) / 0.1, pavement)
+    assert plain.error(base) == pytest.approx(inputs, rel=1e-12)
+    # the input weighting's largest is vzc2's 7.9 % of its scale, whose
+    # force (with zc2's) is 2.5e-5 of Ft2's
+    assert plain.error(base) == pytest.approx(7.9e-3 / 0.1, rel=1e-12)
+
+
+def test_the_force_scale_grows_only_with_an_accepted_step():
+    tires = {"vehicle": tuple(TireWeight(f"zc{i}", f"vzc{i}", f"Ft{i}", 1.0e6, 1000.0)
+                              for i in (1, 2))}
+    base = two_tire_base()
+    defect = InputDefect(base, 1e-12, "force", tires)
+    set_step(base, [100.0, 100.0], [0.0, 0.0], [0.0, 0.0], [100.0, 100.0], [0.0, 0.0],
+             [0.0, 0.0])
+    defect.start(base)
+    # a step read with Ft1 = 1000 N and a 1 N force defect (1e-6 m of zc1)
+    set_step(base, [1000.0, 100.0], [1e-6, 0.0], [0.0, 0.0], [1000.0, 100.0], [0.0, 0.0],
+             [0.0, 0.0])
+    assert defect.error(base) == pytest.approx(1.0 / 1000.0, rel=1e-12)
+    # rejected (no accept): retried with Ft1 = 200 N, the scale is back at 200 N
+    set_step(base, [200.0, 100.0], [1e-6, 0.0], [0.0, 0.0], [200.0, 100.0], [0.0, 0.0],
+             [0.0, 0.0])
+    assert defect.error(base) == pytest.approx(1.0 / 200.0, rel=1e-12)
+    defect.accept()
+    # accepted: a later step of Ft1 = 100 N is measured against 200 N
+    set_step(base, [100.0, 100.0], [1e-6, 0.0], [0.0, 0.0], [100.0, 100.0], [0.0, 0.0],
+             [0.0, 0.0])
+    assert defect.error(base) == pytest.approx(1.0 / 200.0, rel=1e-12)
+
+
+def test_tire_weights_take_each_vehicles_own_tires():
+    from vehicle_fmu.params import VehicleParams
+    convoy = {"vehicle1": VehicleParams(), "vehicle2": VehicleParams(kt2=2.0e6, ct3=700.0)}
+    weights = tire_weights(convoy)
+    assert [w.zc for w in weights["vehicle2"]] == ["zc1", "zc2", "zc3", "zc4"]
+    assert [w.force for w in weights["vehicle1"]] == ["Ft1", "Ft2", "Ft3", "Ft4"]
+    assert [w.kt for w in weights["vehicle1"]] == [0.73e6, 1.46e6, 0.73e6, 1.46e6]
+    assert [w.kt for w in weights["vehicle2"]] == [0.73e6, 2.0e6, 0.73e6, 1.46e6]
+    assert [w.ct for w in weights["vehicle2"]] == [600.0, 900.0, 700.0, 900.0]
+
+
+@pytest.mark.parametrize("extrapolation", [1, 2])
+def test_the_force_weighted_first_extrapolated_step_against_the_exact_solution(extrapolation):
+    """As test_the_start_up_steps_do_not_set_the_step, with B's inputs x1,
+    v1 weighed as the force kc dx1 + cc dv1 they make (B_AS_TIRE): the
+    first extrapolated step's defect within 1 % (measured 1.0002 for p = 1
+    and 2) of the closed form from the Lagrange remainders d of the exact
+    outputs: B's part |kc d_x1 + cc d_v1| over max |F|; A's input F is
+    read from B after B was given x1, v1 off by -d_x1, -d_v1, so F read is
+    off by kc d_x1 + cc d_v1 (feedthrough) and A's defect is d_F plus it."""
+    h0 = 2 * TICK
+    slaves, alg = adaptive(1e-2, JacobiAlgorithm, "defect", extrapolation, step=h0,
+                           weighting="force", tires=B_AS_TIRE)
+    alg.initialize()
+    for _ in range(extrapolation + 1):
+        alg.do_step()
+    times = [k * h0 for k in range(extrapolation + 2)]
+    exact_out = np.array([outputs_of_state(exact(t)) for t in times])   # x1, v1, F, x2
+    weights = {1: (-1.0, 2.0), 2: (1.0, -3.0, 3.0)}[extrapolation]
+    d = exact_out[-1] - sum(w * y for w, y in zip(weights, exact_out[:-1]))
+    f_scale = np.abs(exact_out[:, 2]).max()
+    force = KC * d[0] + CC * d[1]                       # N
+    closed_form = max(abs(d[2] + force), abs(force)) / f_scale
+    assert alg.log[-1][2] == pytest.approx(closed_form, rel=0.01), (alg.log[-1][2], closed_form)
+
+
+def test_the_input_weighting_is_the_plain_defect_to_the_bit():
+    """weighting "input" (the default; tires given or not) at every
+    attempt: max |y - u| / s over the inputs, s the largest |y| of the
+    accepted steps (floor 1e-12), computed here on its own, equal to the
+    bit; and the runs with and without the option are the same run."""
+    logs = []
+    for kw in ({}, dict(weighting="input"), dict(weighting="input", tires=B_AS_TIRE)):
+        slaves, alg = adaptive(1e-4, JacobiAlgorithm, "defect", 2, step=16 * TICK, **kw)
+        scale, mine = {}, []
+        error, accept = alg.defect.error, alg.defect.accept
+
+        def recomputed(base):
+            value, candidate = 0.0, {}
+            for name in ("A", "B"):
+                y = base.gathered(name, base.exchanged)
+                s = candidate[name] = np.maximum(scale.get(name, 1e-12), np.abs(y))
+                value = max(value, float(np.max(np.abs(y - base.applied[name]) / s)))
+            got = error(base)
+            mine.append((value, candidate, got))
+            return got
+
+        def accepted():
+            scale.update(mine[-1][1])
+            accept()
+
+        alg.defect.error, alg.defect.accept = recomputed, accepted
+        run_to_end(alg)
+        assert alg.rejected > 0
+        # the start's call, then one per attempt
+        assert len(mine) == len(alg.log) + 1
+        assert [got for _, _, got in mine] == [value for value, _, _ in mine]
+        logs.append((alg.log, state_of(slaves).tobytes()))
+    assert logs[0] == logs[1] == logs[2]
+
+
+def test_the_force_weighting_changes_the_run_on_the_oscillator():
+    """B_AS_TIRE on the oscillator: a different estimate (kc dx1 and cc dv1
+    partly cancel), so a different step sequence; both runs end at T_END."""
+    runs = {}
+    for weighting in ("input", "force"):
+        slaves, alg = adaptive(1e-4, JacobiAlgorithm, "defect", 1, weighting=weighting,
+                               tires=B_AS_TIRE)
+        run_to_end(alg)
+        runs[weighting] = alg
+    assert runs["input"].log != runs["force"].log
+    assert all(alg.ticks == alg.stop for alg in runs.values())
+
+
 def test_a_defect_step_without_rollback_is_never_rejected():
     slaves, alg = adaptive(1e-7, JacobiAlgorithm, "defect", 1, step=64 * TICK, rollback=False)
     run_to_end(alg)
@@ -537,6 +712,13 @@ def test_pi_controller():
     (dict(estimator="energy", bonds=()), "bonds"),
     (dict(signals={"A": ("nothing",)}), "A.nothing"),
     (dict(estimator="defect", cls=IterativeAlgorithm), "explicit scheme"),
+    (dict(estimator="defect", weighting="mass"), "weighting 'mass'"),
+    (dict(weighting="force", tires=B_AS_TIRE), "option of the defect estimator"),
+    (dict(estimator="defect", weighting="force"), "stiffness and damping"),
+    (dict(estimator="defect", weighting="force",
+          tires={"B": (TireWeight("x1", "nothing", "F", KC, CC),)}), "B.nothing"),
+    (dict(estimator="defect", weighting="force",
+          tires={"B": (TireWeight("x1", "v1", "x2", KC, CC),)}), "B.x2"),
 ])
 def test_bad_adaptive_options_are_one_clear_error(kw, match):
     slaves, conns = make_system()

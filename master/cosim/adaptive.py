@@ -38,6 +38,11 @@ times counted in ticks (t = k * tick, never t += H). Two estimators:
     base's first p steps are iterated (its start-up): their defect is the
     iteration's residual, so they are taken at the H they come with and do
     not set the next one.
+    ``weighting="force"``: a vehicle's surface inputs zc (m) and vzc (m/s)
+    of one tire count as the tire force they make, |kt dzc + ct dvzc| (N)
+    over the largest |Ft| of that tire so far, the error the vehicle feels
+    (:class:`InputDefect`); the default ``"input"`` weighs every input by
+    its own scale.
 
 The controller (:class:`PIController`) is the PI step-size controller of
 Gustafsson (1988) in the form of Hairer & Wanner II, section IV.2: with
@@ -113,6 +118,32 @@ class PIController:
         return h * min(self.safety, max(self.shrink, self.safety * r ** (-1.0 / self.order)))
 
 
+#: how the input defect weighs the inputs (InputDefect)
+WEIGHTINGS = ("input", "force")
+
+
+@dataclass(frozen=True)
+class TireWeight:
+    """One tire of a vehicle slave as the force-weighted defect sees it:
+    its surface inputs ``zc`` (m) and ``vzc`` (m/s), its tire force output
+    ``force`` (N), the linear tire stiffness ``kt`` (N/m) and damping ``ct``
+    (N s/m)."""
+    zc: str
+    vzc: str
+    force: str
+    kt: float
+    ct: float
+
+
+def tire_weights(vehicles, tires=(1, 2, 3, 4)):
+    """{slave: (TireWeight, ...)} of the vehicle slaves of ``vehicles``
+    ({slave: VehicleParams}): the inputs zc<i>, vzc<i>, the output Ft<i> and
+    the parameters kt<i> (N/m), ct<i> (N s/m) of each tire i."""
+    return {name: tuple(TireWeight(f"zc{i}", f"vzc{i}", f"Ft{i}", float(getattr(p, f"kt{i}")),
+                                   float(getattr(p, f"ct{i}"))) for i in tires)
+            for name, p in vehicles.items()}
+
+
 class InputDefect:
     """The input defect of an explicit macro step (module docstring): per
     target slave, what the master set on it for the step's end against the
@@ -122,13 +153,58 @@ class InputDefect:
     slave, y_i the source output (``base.gathered`` of what was read), u_i
     the value set (``base.applied``), s_i the largest |y_i| so far (at
     least ``floor``, in the signal's unit); the scales grow only through
-    ``accept``, so a rejected step leaves them as they were."""
+    ``accept``, so a rejected step leaves them as they were.
 
-    def __init__(self, base, floor):
+    ``weighting="force"`` (with ``tires``, {slave: (TireWeight, ...)}, see
+    :func:`tire_weights`): a vehicle's surface inputs of one tire count as
+    the tire force they make, |kt d_zc + ct d_vzc| (N, d the defects of zc
+    (m) and vzc (m/s)), over s_F, the largest |Ft| of that tire's force
+    output so far (N, at least ``floor``), in place of their two terms;
+    every other input (the pavement's Ft, already a force, its positions
+    and speeds) as with ``"input"``. The vehicle feels zc and vzc only
+    through the tire force Ft = kt (zt - zc) + ct (vzt - vzc) (+ the
+    quadratic term, vehicle_fmu.model.tire_force, left out: the linear kt
+    and ct weigh the defect), so this is the error it sees."""
+
+    def __init__(self, base, floor, weighting="input", tires=None):
+        if weighting not in WEIGHTINGS:
+            raise ParameterError(f"unknown defect weighting {weighting!r} (known: "
+                                 f"{', '.join(WEIGHTINGS)})")
+        self.weighting = weighting
         self.targets = tuple(name for name in base.slaves if base.input_names[name])
         self.scale = {name: np.full(len(base.input_names[name]), floor)
                       for name in self.targets}
         self._candidate = {}
+        #: force weighting: {slave: (kept input indices, zc indices, vzc
+        #: indices, kt (N/m), ct (N s/m), force output indices)}
+        self._tires = {}
+        self._force_scale = {}
+        if weighting == "force":
+            if not tires:
+                raise ParameterError("the force-weighted defect needs the tires' stiffness "
+                                     "and damping (tires={slave: (TireWeight, ...)})")
+            for name, weights in tires.items():
+                if name not in self.targets:
+                    raise ParameterError(f"defect weighting: {name!r} is not a slave with "
+                                         "inputs")
+                inputs, outputs = base.input_names[name], base.outputs_of[name]
+                for w in weights:
+                    for signal, names, what in ((w.zc, inputs, "an input"),
+                                                (w.vzc, inputs, "an input"),
+                                                (w.force, outputs, "an exchanged output")):
+                        if signal not in names:
+                            raise ParameterError(f"defect weighting: {name}.{signal} is not "
+                                                 f"{what} of the slave")
+                iz = np.array([inputs.index(w.zc) for w in weights], dtype=np.intp)
+                iv = np.array([inputs.index(w.vzc) for w in weights], dtype=np.intp)
+                kept = np.setdiff1d(np.arange(len(inputs)), np.concatenate([iz, iv]))
+                self._tires[name] = (kept, iz, iv,
+                                     np.array([w.kt for w in weights], dtype=float),
+                                     np.array([w.ct for w in weights], dtype=float),
+                                     np.array([outputs.index(w.force) for w in weights],
+                                              dtype=np.intp))
+                self._force_scale[name] = np.full(len(weights), floor)
+        self._force_candidate = {}
 
     def start(self, base):
         self.error(base)
@@ -139,12 +215,28 @@ class InputDefect:
         for name in self.targets:
             y = base.gathered(name, base.exchanged)
             scale = self._candidate[name] = np.maximum(self.scale[name], np.abs(y))
-            worst = max(worst, float((np.abs(y - base.applied[name]) / scale).max()))
+            if name in self._tires:
+                worst = max(worst, self._force_error(base, name, y - base.applied[name], scale))
+            else:
+                worst = max(worst, float((np.abs(y - base.applied[name]) / scale).max()))
+        return worst
+
+    def _force_error(self, base, name, defect, scale):
+        """The force-weighted defect of slave ``name`` (class docstring) from
+        its inputs' ``defect`` (their units) and their ``scale``."""
+        kept, iz, iv, kt, ct, force = self._tires[name]
+        force_scale = self._force_candidate[name] = np.maximum(
+            self._force_scale[name], np.abs(base.exchanged[name][force]))
+        # N: the change of the tire force the surface defects make
+        worst = float((np.abs(kt * defect[iz] + ct * defect[iv]) / force_scale).max())
+        if len(kept):
+            worst = max(worst, float((np.abs(defect[kept]) / scale[kept]).max()))
         return worst
 
     def accept(self):
         """Keep the scales of the last ``error``."""
         self.scale.update(self._candidate)
+        self._force_scale.update(self._force_candidate)
 
 
 def ticks_of(value, tick, name):
@@ -157,7 +249,7 @@ def ticks_of(value, tick, name):
 
 
 def step_bounds(tick, tolerance, estimator="richardson", step_min=None, step_max=None,
-                step=None, algorithm=None):
+                step=None, algorithm=None, weighting="input"):
     """Check the options of an AdaptiveAlgorithm over the base scheme named
     ``algorithm`` (one ParameterError naming the bad one); returns the
     smallest, the largest and the first H in ticks of ``tick`` (s)."""
@@ -171,6 +263,12 @@ def step_bounds(tick, tolerance, estimator="richardson", step_min=None, step_max
     if estimator == "defect" and algorithm == "iterative":
         raise ParameterError("the defect estimator needs an explicit scheme (jacobi, "
                              "gauss-seidel): an iterated step has no input defect")
+    if weighting not in WEIGHTINGS:
+        raise ParameterError(f"unknown defect weighting {weighting!r} (known: "
+                             f"{', '.join(WEIGHTINGS)})")
+    if weighting != "input" and estimator != "defect":
+        raise ParameterError(f"defect weighting {weighting!r} is an option of the defect "
+                             f"estimator, not of {estimator!r}")
     m_min = DEFAULT_MIN_TICKS if step_min is None else ticks_of(step_min, tick, "step_min")
     m_max = (max(DEFAULT_MAX_TICKS, m_min) if step_max is None
              else ticks_of(step_max, tick, "step_max"))
@@ -252,15 +350,19 @@ class AdaptiveAlgorithm(Driver):
         when it is longer than the last one accepted (a step no longer than
         one that met TOL is taken as it comes, and counted in
         ``violations`` when above TOL)
+    weighting : the defect estimator's weighting of the inputs (InputDefect):
+        "input" (default, each input over its own scale) or "force" (a
+        vehicle's zc, vzc of a tire as the tire force they make, with
+        ``tires``, {slave: (TireWeight, ...)}: :func:`tire_weights`)
     """
 
     name = "adaptive"
 
     def __init__(self, base, tick, stop_ticks, tolerance, estimator="richardson",
                  step_min=None, step_max=None, step=None, signals=None, bonds=(),
-                 floor=1e-12, rollback=True):
+                 floor=1e-12, rollback=True, weighting="input", tires=None):
         self.m_min, self.m_max, m0 = step_bounds(tick, tolerance, estimator, step_min,
-                                                 step_max, step, base.name)
+                                                 step_max, step, base.name, weighting)
         self.base, self.tick, self.stop = base, float(tick), int(stop_ticks)
         self.tolerance, self.estimator = float(tolerance), estimator
         self.h_wanted = m0 * self.tick
@@ -284,7 +386,7 @@ class AdaptiveAlgorithm(Driver):
             self.ledger = EnergyLedger(BondPowers(bonds, base.outputs_of, base.input_names),
                                        floor)
         if estimator == "defect":
-            self.defect = InputDefect(base, floor)
+            self.defect = InputDefect(base, floor, weighting, tires)
         if rollback not in (True, False, "growing"):
             raise ParameterError(f"parameter rollback={rollback!r}: must be True, False or "
                                  "'growing'")

@@ -232,7 +232,8 @@ def pavement_fatigue(slave, params):
 
 def run_cosim(config, algorithm="jacobi", step=None, extrapolation=None, fmu_dir=None,
               observer=None, start="loop", sink=None, progress=None, adaptive=None,
-              estimator="richardson", step_min=None, step_max=None, **options):
+              estimator="richardson", step_min=None, step_max=None, defect_weighting="input",
+              **options):
     """Co-simulate the configured system.
 
     Parameters
@@ -251,6 +252,9 @@ def run_cosim(config, algorithm="jacobi", step=None, extrapolation=None, fmu_dir
         (master/cosim/adaptive.py), with ``estimator`` ('richardson',
         'energy', 'defect') and the bounds ``step_min``, ``step_max`` (s, multiples of
         config.simulation.dt)
+    defect_weighting : the defect estimator's 'input' (default) or 'force'
+        weighting (master.cosim.adaptive.InputDefect; 'force' with each
+        vehicle's kt<i> (N/m) and ct<i> (N s/m) of config.vehicles)
     options : passed to the algorithm (order, tolerance, max_iterations)
 
     Returns (rows, summary) like run_reference, the summary with
@@ -263,7 +267,7 @@ def run_cosim(config, algorithm="jacobi", step=None, extrapolation=None, fmu_dir
     Interrupted, with ``.rows`` holding what was recorded, all handed to the
     sink; the FMUs are freed and their unpacked copies removed either way.
     """
-    from .adaptive import AdaptiveAlgorithm, FixedSteps, step_bounds
+    from .adaptive import AdaptiveAlgorithm, FixedSteps, step_bounds, tire_weights
     config = with_strain_line(config)
     sim = config.simulation
     if adaptive is None:
@@ -274,7 +278,7 @@ def run_cosim(config, algorithm="jacobi", step=None, extrapolation=None, fmu_dir
     else:
         steps = step_count(sim.duration, sim.dt)
         step_bounds(sim.dt, adaptive, estimator, step_min, step_max, step,  # before any FMU
-                    algorithm)
+                    algorithm, defect_weighting)
     if start not in START_MODES:
         raise ParameterError(f"unknown start {start!r} (known: {', '.join(START_MODES)})")
     vehicles = len(config.vehicles)
@@ -296,9 +300,12 @@ def run_cosim(config, algorithm="jacobi", step=None, extrapolation=None, fmu_dir
             if adaptive is None:
                 driver = FixedSteps(alg, steps)
             else:
+                tires = (tire_weights(dict(zip(vehicle_slaves(vehicles), config.vehicles)),
+                                      TIRES) if defect_weighting == "force" else None)
                 driver = AdaptiveAlgorithm(alg, sim.dt, steps, adaptive, estimator, step_min,
                                            step_max, step, signals=estimated(vehicles),
-                                           bonds=bonds)
+                                           bonds=bonds, weighting=defect_weighting,
+                                           tires=tires)
             energy = EnergyObserver(bonds, alg, steps + 1)
             initialize(slaves, start, inputs)
             first = driver.initialize()

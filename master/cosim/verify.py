@@ -95,12 +95,16 @@ ADAPTIVE_SCHEME = ("jacobi", 1)
 ESTIMATED = SIGNALS + ("MA1", "MZr")
 
 
-def _adaptive_entry(config, scheme, estimator, tolerance, ref_rows, ref, fmu_dir):
+def _adaptive_entry(config, scheme, estimator, tolerance, ref_rows, ref, fmu_dir,
+                    defect_weighting="input"):
     algorithm, order = scheme
+    # the weighting is the defect estimator's: the others run as they are
+    weighting = defect_weighting if estimator == "defect" else "input"
     rows, summary = run_cosim(config, algorithm, extrapolation=order, fmu_dir=fmu_dir,
-                              adaptive=tolerance, estimator=estimator)
+                              adaptive=tolerance, estimator=estimator,
+                              defect_weighting=weighting)
     return dict(algorithm=algorithm, extrapolation=order, estimator=estimator,
-                tolerance=tolerance, steps=summary["steps"],
+                defect_weighting=weighting, tolerance=tolerance, steps=summary["steps"],
                 rejected_steps=summary["rejected_steps"], H_min=summary["H_min"],
                 H_max=summary["H_max"], wall_s=summary["wall_s"],
                 estimate=summary["error_estimate"],
@@ -109,18 +113,21 @@ def _adaptive_entry(config, scheme, estimator, tolerance, ref_rows, ref, fmu_dir
 
 
 def verify_adaptive(config, tolerances=TOLERANCES, estimators=ESTIMATORS,
-                    scheme=ADAPTIVE_SCHEME, fmu_dir=None, progress=None):
+                    scheme=ADAPTIVE_SCHEME, fmu_dir=None, progress=None,
+                    defect_weighting="input"):
     """The adaptive co-simulation at each tolerance and estimator against the
     reference: per run the estimate (the largest accepted normalized local
     estimate, master/cosim/adaptive.py), the true relative errors of
     ESTIMATED, their ratios true / estimate, steps, rejected steps, H range
-    and wall time. Returns dict(reference=summary, table=[entry, ...])."""
+    and wall time; ``defect_weighting`` the defect estimator's ('input' or
+    'force', master.cosim.adaptive.InputDefect). Returns
+    dict(reference=summary, table=[entry, ...])."""
     ref_rows, ref = run_reference(config)
     table = []
     for estimator in estimators:
         for tolerance in tolerances:
             entry = _adaptive_entry(config, scheme, estimator, tolerance, ref_rows, ref,
-                                    fmu_dir)
+                                    fmu_dir, defect_weighting)
             entry["ratio"] = {k: (v / entry["estimate"] if entry["estimate"] > 0 else None)
                               for k, v in entry["true"].items()}
             table.append(entry)
