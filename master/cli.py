@@ -74,8 +74,8 @@ def _add_cosim_args(p):
 def _add_weighting_arg(p, when):
     from .cosim.adaptive import WEIGHTINGS
     p.add_argument("--defect-weighting", choices=WEIGHTINGS,
-                   help=f"{when}: each input over its own scale (input, default) or a "
-                        "tire's zc, vzc as the tire force kt dzc + ct dvzc they make (force)")
+                   help=f"{when}: a tire's zc, vzc as the tire force kt dzc + ct dvzc they "
+                        "make (force, default) or each input over its own scale (input)")
 
 
 def _add_adaptive_args(p):
@@ -344,7 +344,7 @@ def cmd_verify(args):
     say = None if args.json else lambda text: print(f"  {text}", file=sys.stderr, flush=True)
     if args.adaptive:
         result = v.verify_adaptive(config, tolerances, estimators, scheme, fmu_dir=args.fmu_dir,
-                                   defect_weighting=args.defect_weighting or "input",
+                                   defect_weighting=args.defect_weighting,
                                    progress=say and (lambda e: say(
                                        f"adaptive {e['estimator']} TOL {e['tolerance']:g}: "
                                        f"estimate {e['estimate']:.2e}, true ab "

@@ -19,7 +19,7 @@ import pytest
 from scipy.linalg import expm
 
 from master.cosim.adaptive import (AdaptiveAlgorithm, FixedSteps, InputDefect, PIController,
-                                  TireWeight, tire_weights)
+                                  TireWeight, run_weighting, tire_weights)
 from master.cosim.algorithms import GaussSeidelAlgorithm, IterativeAlgorithm, JacobiAlgorithm
 from master.cosim.energy import BondPowers, EnergyLedger, integrate
 from master.coupling import Connection, PowerBond
@@ -509,6 +509,17 @@ def test_the_input_weighting_is_the_plain_defect_to_the_bit():
         assert [got for _, _, got in mine] == [value for value, _, _ in mine]
         logs.append((alg.log, state_of(slaves).tobytes()))
     assert logs[0] == logs[1] == logs[2]
+
+
+def test_a_run_weighs_the_defect_by_force_unless_told_otherwise():
+    """run_cosim's default (docs/COSIM.md section 5): "force" for the defect
+    estimator, an explicit choice kept, "input" (none) for the others;
+    AdaptiveAlgorithm's own default is "input"."""
+    assert run_weighting("defect") == "force"
+    assert run_weighting("defect", "input") == "input"
+    assert run_weighting("richardson") == run_weighting("energy") == "input"
+    slaves, alg = adaptive(1e-3, JacobiAlgorithm, "defect", 1)
+    assert alg.defect.weighting == "input"
 
 
 def test_the_force_weighting_changes_the_run_on_the_oscillator():

@@ -41,8 +41,10 @@ times counted in ticks (t = k * tick, never t += H). Two estimators:
     ``weighting="force"``: a vehicle's surface inputs zc (m) and vzc (m/s)
     of one tire count as the tire force they make, |kt dzc + ct dvzc| (N)
     over the largest |Ft| of that tire so far, the error the vehicle feels
-    (:class:`InputDefect`); the default ``"input"`` weighs every input by
-    its own scale.
+    (:class:`InputDefect`); ``"input"`` weighs every input by its own
+    scale. A run of the vehicle-road system (run_cosim) uses "force"
+    unless told otherwise (RUN_WEIGHTING); AdaptiveAlgorithm itself
+    defaults to "input".
 
 The controller (:class:`PIController`) is the PI step-size controller of
 Gustafsson (1988) in the form of Hairer & Wanner II, section IV.2: with
@@ -120,6 +122,20 @@ class PIController:
 
 #: how the input defect weighs the inputs (InputDefect)
 WEIGHTINGS = ("input", "force")
+#: the defect estimator's weighting in a run of the vehicle-road system
+#: (master.cosim.run.run_cosim) when none is asked for: within a factor 3 of
+#: the largest true error at every tolerance measured (docs/COSIM.md
+#: section 5). AdaptiveAlgorithm's own default stays "input": it knows no tires.
+RUN_WEIGHTING = "force"
+
+
+def run_weighting(estimator, weighting=None):
+    """The defect weighting of a run with ``estimator``: ``weighting`` when
+    given, else RUN_WEIGHTING for the defect estimator and "input" (no
+    weighting: not theirs) for the others."""
+    if weighting is not None:
+        return weighting
+    return RUN_WEIGHTING if estimator == "defect" else "input"
 
 
 @dataclass(frozen=True)

@@ -232,7 +232,7 @@ def pavement_fatigue(slave, params):
 
 def run_cosim(config, algorithm="jacobi", step=None, extrapolation=None, fmu_dir=None,
               observer=None, start="loop", sink=None, progress=None, adaptive=None,
-              estimator="richardson", step_min=None, step_max=None, defect_weighting="input",
+              estimator="richardson", step_min=None, step_max=None, defect_weighting=None,
               **options):
     """Co-simulate the configured system.
 
@@ -252,9 +252,10 @@ def run_cosim(config, algorithm="jacobi", step=None, extrapolation=None, fmu_dir
         (master/cosim/adaptive.py), with ``estimator`` ('richardson',
         'energy', 'defect') and the bounds ``step_min``, ``step_max`` (s, multiples of
         config.simulation.dt)
-    defect_weighting : the defect estimator's 'input' (default) or 'force'
-        weighting (master.cosim.adaptive.InputDefect; 'force' with each
-        vehicle's kt<i> (N/m) and ct<i> (N s/m) of config.vehicles)
+    defect_weighting : the defect estimator's 'force' (its default:
+        master.cosim.adaptive.RUN_WEIGHTING, with each vehicle's kt<i> (N/m)
+        and ct<i> (N s/m) of config.vehicles) or 'input' weighting
+        (master.cosim.adaptive.InputDefect); None: the default
     options : passed to the algorithm (order, tolerance, max_iterations)
 
     Returns (rows, summary) like run_reference, the summary with
@@ -267,7 +268,8 @@ def run_cosim(config, algorithm="jacobi", step=None, extrapolation=None, fmu_dir
     Interrupted, with ``.rows`` holding what was recorded, all handed to the
     sink; the FMUs are freed and their unpacked copies removed either way.
     """
-    from .adaptive import AdaptiveAlgorithm, FixedSteps, step_bounds, tire_weights
+    from .adaptive import AdaptiveAlgorithm, FixedSteps, run_weighting, step_bounds, tire_weights
+    defect_weighting = run_weighting(estimator, defect_weighting)
     config = with_strain_line(config)
     sim = config.simulation
     if adaptive is None:

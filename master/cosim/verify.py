@@ -6,7 +6,7 @@ difference to the reference is the coupling error alone.
 """
 import numpy as np
 
-from .adaptive import ESTIMATORS
+from .adaptive import ESTIMATORS, run_weighting
 from .run import run_cosim
 from ..reference import run_reference
 
@@ -96,10 +96,10 @@ ESTIMATED = SIGNALS + ("MA1", "MZr")
 
 
 def _adaptive_entry(config, scheme, estimator, tolerance, ref_rows, ref, fmu_dir,
-                    defect_weighting="input"):
+                    defect_weighting=None):
     algorithm, order = scheme
     # the weighting is the defect estimator's: the others run as they are
-    weighting = defect_weighting if estimator == "defect" else "input"
+    weighting = run_weighting(estimator, defect_weighting if estimator == "defect" else None)
     rows, summary = run_cosim(config, algorithm, extrapolation=order, fmu_dir=fmu_dir,
                               adaptive=tolerance, estimator=estimator,
                               defect_weighting=weighting)
@@ -114,13 +114,14 @@ def _adaptive_entry(config, scheme, estimator, tolerance, ref_rows, ref, fmu_dir
 
 def verify_adaptive(config, tolerances=TOLERANCES, estimators=ESTIMATORS,
                     scheme=ADAPTIVE_SCHEME, fmu_dir=None, progress=None,
-                    defect_weighting="input"):
+                    defect_weighting=None):
     """The adaptive co-simulation at each tolerance and estimator against the
     reference: per run the estimate (the largest accepted normalized local
     estimate, master/cosim/adaptive.py), the true relative errors of
     ESTIMATED, their ratios true / estimate, steps, rejected steps, H range
-    and wall time; ``defect_weighting`` the defect estimator's ('input' or
-    'force', master.cosim.adaptive.InputDefect). Returns
+    and wall time; ``defect_weighting`` the defect estimator's ('force' or
+    'input', master.cosim.adaptive.InputDefect; None: run_cosim's default,
+    'force'). Returns
     dict(reference=summary, table=[entry, ...])."""
     ref_rows, ref = run_reference(config)
     table = []
