@@ -84,8 +84,8 @@ def test_adaptive_run_meets_its_tolerance_against_the_reference(fmu_dir, small_r
     """Jacobi, linear extrapolation (defect: quadratic; linear keeps H at dt
     here, its defect at dt 2.2e-4), TOL 1e-4 (measured on this pavement: the
     worst of ab, w1, Ft1 1.7e-4 (Richardson), 1.8e-3 (energy, no rollback)
-    and 1.5e-4 (defect); MA1 and MZr 3e-5..4e-4) against the monolithic
-    reference."""
+    and 1.9e-4 (defect, force weighting; 2.3e-4 by input); MA1 and MZr
+    3e-5..4e-4) against the monolithic reference."""
     from master.cosim.verify import coupling_errors
     cfg = load_config(overrides=ADAPTIVE)
     ref_rows, ref = small_reference
@@ -96,6 +96,7 @@ def test_adaptive_run_meets_its_tolerance_against_the_reference(fmu_dir, small_r
     assert np.allclose(widths, np.round(widths), rtol=0, atol=1e-9) and widths.min() >= 1 - 1e-9
     assert summary["steps"] == len(rows) - 1 < round(0.2 / dt)       # it did take longer steps
     assert summary["H_max"] > dt and summary["H_max"] <= 16 * dt + 1e-15
+    assert summary["defect_weighting"] == ("force" if estimator == "defect" else None)
     errors = coupling_errors(rows, ref_rows)
     assert max(errors.values()) < (1e-2 if estimator == "energy" else 1e-3), errors
     for name in ("MA1", "MZr"):

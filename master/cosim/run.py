@@ -261,8 +261,9 @@ def run_cosim(config, algorithm="jacobi", step=None, extrapolation=None, fmu_dir
     Returns (rows, summary) like run_reference, the summary with
     ``algorithm``, ``step``, ``extrapolation``, the largest iteration count,
     ``steps`` (communication steps taken), ``rejected_steps``, ``H_min``,
-    ``H_max`` (s), ``error_estimate`` (adaptive: the largest accepted
-    estimate; fixed H: the largest energy indicator) and the interface
+    ``H_max`` (s), ``defect_weighting`` (the defect estimator's, else
+    None), ``error_estimate`` (adaptive: the largest accepted estimate;
+    fixed H: the largest energy indicator) and the interface
     energy (master.cosim.observers.EnergyObserver.summary).
     A failure raises SimulationError, an interruption (master.interrupts)
     Interrupted, with ``.rows`` holding what was recorded, all handed to the
@@ -336,6 +337,8 @@ def run_cosim(config, algorithm="jacobi", step=None, extrapolation=None, fmu_dir
                    rejected_steps=driver.rejected, H_min=driver.h_used[0],
                    H_max=driver.h_used[1], adaptive=adaptive,
                    estimator=estimator if adaptive is not None else "energy",
+                   defect_weighting=(defect_weighting if adaptive is not None
+                                     and estimator == "defect" else None),
                    error_estimate=(driver.error_estimate if adaptive is not None
                                    else energy_summary["energy_indicator_max"]),
                    tolerance_violations=driver.violations, **energy_summary)
