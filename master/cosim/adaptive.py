@@ -130,6 +130,13 @@ WEIGHTINGS = ("input", "force")
 RUN_WEIGHTING = "force"
 
 
+def check_weighting(weighting):
+    """ParameterError unless ``weighting`` is one of WEIGHTINGS."""
+    if weighting not in WEIGHTINGS:
+        raise ParameterError(f"unknown defect weighting {weighting!r} (known: "
+                             f"{', '.join(WEIGHTINGS)})")
+
+
 def run_weighting(estimator, weighting=None):
     """The defect weighting of a run with ``estimator``: ``weighting`` when
     given, else RUN_WEIGHTING for the defect estimator and "input" (no
@@ -184,9 +191,7 @@ class InputDefect:
     and ct weigh the defect), so this is the error it sees."""
 
     def __init__(self, base, floor, weighting="input", tires=None):
-        if weighting not in WEIGHTINGS:
-            raise ParameterError(f"unknown defect weighting {weighting!r} (known: "
-                                 f"{', '.join(WEIGHTINGS)})")
+        check_weighting(weighting)
         self.weighting = weighting
         self.targets = tuple(name for name in base.slaves if base.input_names[name])
         self.scale = {name: np.full(len(base.input_names[name]), floor)
@@ -280,9 +285,7 @@ def step_bounds(tick, tolerance, estimator="richardson", step_min=None, step_max
     if estimator == "defect" and algorithm == "iterative":
         raise ParameterError("the defect estimator needs an explicit scheme (jacobi, "
                              "gauss-seidel): an iterated step has no input defect")
-    if weighting not in WEIGHTINGS:
-        raise ParameterError(f"unknown defect weighting {weighting!r} (known: "
-                             f"{', '.join(WEIGHTINGS)})")
+    check_weighting(weighting)
     if weighting != "input" and estimator != "defect":
         raise ParameterError(f"defect weighting {weighting!r} is an option of the defect "
                              f"estimator, not of {estimator!r}")
