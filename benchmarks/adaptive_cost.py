@@ -5,10 +5,12 @@ communication step, split three ways:
 
 - models: the slaves' model hooks (``substep``, ``publish``: the vehicle's
   and the plate's own equations), timed inside the FMUs' Python;
-- FMI: the rest of the FMI calls (fmpy's ctypes call, pythonfmu's C
-  wrapper, the slaves' adapter fmu_src/common.py: input checks and
-  interpolation, getReal/setReal, the state), timed around each call of
-  the slave interface, less the models' time;
+- FMI: the rest of the FMI calls (fmpy's ctypes call, the FMU's loader
+  and its signal window or pythonfmu's C++ bridge, the slaves' adapter
+  fmu_src/common.py: input checks and interpolation, getReal/setReal, the
+  state), timed around each call of the slave interface, less the models'
+  time (the timers' own Python per call is in it too: for the parts
+  measured alone, without timers, see benchmarks/macro_step_cost.py);
 - master: the rest (algorithm, extrapolation, estimator, energy ledger,
   observers).
 
