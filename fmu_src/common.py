@@ -262,6 +262,7 @@ class ModelSlave(Fmi2Slave):
         self._initializing = False
         # fixed parameters are locked once exitInitializationMode was called
         self._parameters_locked = False
+        self._locked_parameters = None      # _parameters() once they are fixed
         self._terminated = False
         self._stop_time = None
         self._units = {}
@@ -640,11 +641,23 @@ class ModelSlave(Fmi2Slave):
         return self.substep(h, t_base + (n + k - 1) * h, new)
 
     # -- FMU state -----------------------------------------------------------------
+    def _parameters(self):
+        """{name: value} of the FMI parameters, as a state carries them: after
+        exitInitializationMode they are fixed (a change is refused), so the
+        dictionary is built once then and shared by every state taken (a
+        master takes one per macro step to roll back; some 10 us each)."""
+        if self._locked_parameters is not None:
+            return self._locked_parameters
+        values = {name: getattr(self, name) for name in self._parameter_names}
+        if self._parameters_locked:
+            self._locked_parameters = values
+        return values
+
     def _get_fmu_state(self):
         # no encoding here: a master takes a state per macro step for rollback
         return state_codec.State(
             type(self).__name__,
-            {name: getattr(self, name) for name in self._parameter_names},
+            self._parameters(),
             dict(signals=self._signals.copy(),
                  model=None if self.model is None else self.get_model_state(),
                  prev=None if self._prev is None else self._prev.copy(),
@@ -672,7 +685,7 @@ class ModelSlave(Fmi2Slave):
         state_codec.check_fmu(fmu, type(self).__name__)
         if not isinstance(parameters, dict):
             raise state_codec.StateError("the state's parameters are not a dictionary")
-        here = {name: getattr(self, name) for name in self._parameter_names}
+        here = self._parameters()
         # fixed parameters cannot change after initialization: they are checked,
         # never set
         state_codec.check_parameters(parameters, here)
