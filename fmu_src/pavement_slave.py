@@ -170,7 +170,9 @@ class Pavement(Fmi2Slave):
         return [float(damage[worst]), float(line_x[worst]), peak * 1e6]
 
     def get_model_state(self):
-        return self.model.get_state()
+        # exact: no pass over the modes to take it, the steps after it bitwise
+        # as without it (Pavement.get_state)
+        return self.model.get_state(exact=True)
 
     def set_model_state(self, state):
         self.model.set_state(state)

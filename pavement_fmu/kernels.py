@@ -627,6 +627,32 @@ class FusedModes:
             self._run(None)
         return self.Y[:, U_, :]
 
+    def snapshot(self):
+        """The stepper's own state as it is between two steps, nothing
+        completed and no pass run: {"Y": a copy of Y, "steps", "pending":
+        whether an accept waits, "load_x", "load_y": its load factors (zeros
+        when none)}; None mid-step (after a predict or a contact, before the
+        accept). :meth:`restore` puts it back exactly, so the steps that
+        follow are bitwise those that would have followed. :meth:`state`
+        costs a pass over the modes (it completes the pending accept; some
+        0.2 ms at 21,141 modes); this costs a copy of Y."""
+        if self._dt is not None or self._predicted:
+            return None
+        pending = self._load is not None
+        load_x, load_y = self._load if pending else (self._zero_x, self._zero_y)
+        return {"Y": self.Y.copy(), "steps": int(self.steps), "pending": pending,
+                "load_x": load_x.copy(), "load_y": load_y.copy()}
+
+    def restore(self, snapshot):
+        """Put back a :meth:`snapshot` of a stepper of the same Pavement's
+        parameters."""
+        self.Y[...] = snapshot["Y"]
+        self.steps = int(snapshot["steps"])
+        self._load = ((snapshot["load_x"].copy(), snapshot["load_y"].copy())
+                      if snapshot["pending"] else None)
+        self._dt = None
+        self._predicted = False
+
     def state(self):
         """(integrator state, X1 and X2) as the numpy path has them, over views
         of Y (ModeStepper.state). Mid-step (between a contact and its accept):

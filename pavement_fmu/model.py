@@ -470,10 +470,24 @@ class Pavement:
         if self.strain is not None:
             self.strain.record(self._modes.displacement(), x, y, force, self._dt)
 
-    def get_state(self):
-        state, internal = self._modes.state()
-        key = "exponential" if self.exponential else "zhai"
-        saved = {key: state.get_state(), "internal": internal.copy()}
+    def get_state(self, exact=False):
+        """The plate's state: the modes' integrator state and X1, X2 as the
+        numpy path keeps them (any stepper takes it), the tail's and the
+        strain gauge's. ``exact`` (between two steps, with the fused kernel):
+        the fused stepper's own state instead (FusedModes.snapshot, under
+        "fused"), taken without the pass over the modes that completing its
+        pending accept costs, and restored only into a Pavement of the same
+        parameters on the fused kernel; the steps that follow it are bitwise
+        those that would have followed. Pavement.fmu's states are exact (a
+        master takes one per macro step to roll back)."""
+        snapshot = getattr(self._modes, "snapshot", None)
+        snapshot = snapshot() if exact and snapshot is not None else None
+        if snapshot is not None:
+            saved = {"fused": snapshot}
+        else:
+            state, internal = self._modes.state()
+            key = "exponential" if self.exponential else "zhai"
+            saved = {key: state.get_state(), "internal": internal.copy()}
         if self.tail is not None:
             saved["tail"] = self.tail.get_state()
         if self.strain is not None:
@@ -483,8 +497,15 @@ class Pavement:
         return saved
 
     def set_state(self, state):
-        key = "exponential" if self.exponential else "zhai"
-        self._modes.reset(state[key], state["internal"])
+        if "fused" in state:
+            if not hasattr(self._modes, "restore"):
+                raise ParameterError("a state of the fused kernel (get_state(exact=True)) "
+                                     "cannot be set on the numpy path (fast_kernel = false, "
+                                     "or numba missing)")
+            self._modes.restore(state["fused"])
+        else:
+            key = "exponential" if self.exponential else "zhai"
+            self._modes.reset(state[key], state["internal"])
         if self.tail is not None:
             self.tail.set_state(state["tail"])
         if "strain_samples" in state:

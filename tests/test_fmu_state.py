@@ -365,16 +365,23 @@ def _nan_at_first(array):
 
 #: intact states (a correct checksum) whose content does not fit the instance
 MISFITS = {
+    # Pavement.fmu's model state is the fused stepper's own (Pavement.get_state
+    # with exact=True): the modes' interleaved array Y (NM, 6, NN) and the
+    # pending accept's load factors
     "modal arrays of another mode count": (
-        _set(("model", "zhai", "z"), lambda U: np.zeros((9, 4))),
-        "state.model.zhai.z is a float64 array of shape (9, 4), a float64 array of "
-        "shape (8, 4) here"),
-    "hereditary variables of another dtype": (
-        _set(("model", "internal"), lambda X: X.astype(np.int64)),
-        "state.model.internal is a int64 array"),
+        _set(("model", "fused", "Y"), lambda Y: np.zeros((9, 6, 4))),
+        "state.model.fused.Y is a float64 array of shape (9, 6, 4), a float64 array of "
+        "shape (8, 6, 4) here"),
+    "modal arrays of another dtype": (
+        _set(("model", "fused", "Y"), lambda Y: Y.astype(np.int64)),
+        "state.model.fused.Y is a int64 array"),
     "a NaN in the model of a healthy state": (
-        _set(("model", "zhai", "v"), _nan_at_first),
-        "state.model.zhai.v[0, 0] = nan is not finite"),
+        _set(("model", "fused", "Y"), _nan_at_first),
+        "state.model.fused.Y[0, 0, 0] = nan is not finite"),
+    "a pending load of another shape": (
+        _set(("model", "fused", "load_x"), lambda L: L[:, :-1]),
+        "state.model.fused.load_x is a float64 array of shape (4, 7), a float64 array of "
+        "shape (4, 8) here"),
     "a NaN in the previous inputs": (
         _set(("prev",), _nan_at_first), "state.prev[0, 0] = nan is not finite"),
     "an output of a healthy state is inf": (

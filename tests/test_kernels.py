@@ -482,3 +482,58 @@ def test_the_pavement_fmu_takes_steps_above_zhais_limit_with_the_exponential_int
     with pytest.raises(SimulationError, match="stability limit of Zhai's method for the fastest "
                                               "mode of the pavement"):
         run_cosim(load_config(overrides=overrides + ["integrator=0"]), fmu_dir=fmu_dir)
+
+
+def _steps(pav, steps, dt, exact_states=False):
+    """_drive's steps, from where the pavement is, with an exact state taken
+    before each when asked; returns the contact outputs only (reading the
+    state at the end would complete a pending accept)."""
+    out = []
+    for _ in range(steps):
+        if exact_states:
+            pav.get_state(exact=True)
+        t = (pav._modes.steps + 1) * dt
+        x = X0 + 10.0 * t
+        force = F0 * (1.0 + 0.3 * np.sin(40.0 * t + np.arange(4)))
+        pav.predict(dt)
+        out.append(np.concatenate(pav.contact(x, Y0, np.full(4, 10.0))))
+        pav.accept(force, x, Y0)
+    return np.ravel(out)
+
+
+@needs_numba
+@pytest.mark.parametrize("integrator", [0, 1])
+def test_an_exact_state_runs_no_pass_and_restores_to_the_bit(integrator, monkeypatch):
+    """get_state(exact=True), what Pavement.fmu's states are: the fused
+    stepper's own state, taken without the pass over the modes that
+    completing the pending accept costs (get_state() runs one: counted), a
+    pavement that takes one before every step steps bitwise as a twin that
+    takes none, and set back after ten more steps it gives those ten steps
+    again, to the bit."""
+    dt = 2e-4 if integrator == 0 else 1e-3
+    params = PavementParams(NM=30, NN=5, integrator=integrator)
+    pav, twin = Pavement(params), Pavement(params)
+    for p in (pav, twin):
+        p.start(F0, X0, Y0)
+        _steps(p, 5, dt)
+    passes = []
+    # the passes are shared by the steppers of one integrator: counted, and
+    # put back after the test
+    for kind, run in list(pav._modes.passes.items()):
+        def counted(*args, _run=run):
+            passes.append(1)
+            return _run(*args)
+        monkeypatch.setitem(pav._modes.passes, kind, counted)
+    saved = pav.get_state(exact=True)
+    assert "fused" in saved and len(passes) == 0
+    first = _steps(pav, 10, dt, exact_states=True)
+    assert len(passes) == 10            # one pass a step, none for the states
+    assert first.tobytes() == _steps(twin, 10, dt).tobytes()
+    pav.set_state(saved)
+    assert _steps(pav, 10, dt).tobytes() == first.tobytes()
+    before = len(passes)
+    pav.get_state()
+    assert len(passes) == before + 1    # the plain state completes the accept
+    plain = Pavement(PavementParams(NM=30, NN=5, integrator=integrator, fast_kernel=False))
+    with pytest.raises(ParameterError, match="fused kernel"):
+        plain.set_state(saved)
