@@ -105,17 +105,10 @@ def _drive(pav, steps, dt, start=True):
     the contact outputs, then the final state, flattened."""
     if start:
         pav.start(F0, X0, Y0)
-    out = []
-    for k in range(steps):
-        t = (pav.state.steps + 1) * dt
-        x = X0 + 10.0 * t
-        force = F0 * (1.0 + 0.3 * np.sin(40.0 * t + np.arange(4)))
-        pav.predict(dt)
-        out.append(np.concatenate(pav.contact(x, Y0, np.full(4, 10.0))))
-        pav.accept(force, x, Y0)
+    out = _steps(pav, steps, dt)
     st = pav.state
     third = st.f if pav.exponential else st.a
-    return np.concatenate([np.ravel(out), st.z.ravel(), st.v.ravel(), third.ravel(),
+    return np.concatenate([out, st.z.ravel(), st.v.ravel(), third.ravel(),
                            pav.internal.ravel()])
 
 
@@ -489,10 +482,14 @@ def _steps(pav, steps, dt, exact_states=False):
     before each when asked; returns the contact outputs only (reading the
     state at the end would complete a pending accept)."""
     out = []
-    for _ in range(steps):
+    # the steps taken: the fused stepper's count (pav.state would complete its
+    # pending accept), the numpy path's state (nothing pending there)
+    n = getattr(pav._modes, "steps", None)
+    n = pav.state.steps if n is None else n
+    for k in range(steps):
         if exact_states:
             pav.get_state(exact=True)
-        t = (pav._modes.steps + 1) * dt
+        t = (n + k + 1) * dt
         x = X0 + 10.0 * t
         force = F0 * (1.0 + 0.3 * np.sin(40.0 * t + np.arange(4)))
         pav.predict(dt)
