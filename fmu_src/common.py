@@ -50,6 +50,7 @@ from pythonfmu.enums import Fmi2Status
 
 from fmu_src import state_codec
 from vrcommon.errors import ParameterError, SimulationError, VrcosimError
+from vrcommon.finite import all_finite
 from vrcommon.params import describe_range, field_specs, spec, validate
 
 TIRES = 4
@@ -196,14 +197,6 @@ def refuse(message):
     _channel.refuse(message.encode("utf-8", "replace"))
 
 
-def all_finite(values):
-    """Whether the float array ``values`` (a few dozen at most) is finite:
-    a NaN or inf makes the sum of its list non-finite, and a finite sum that
-    overflows is sorted out by the element test (at this size the list's
-    sum is a few times cheaper than a numpy reduction)."""
-    return math.isfinite(sum(values.tolist())) or bool(np.isfinite(values).all())
-
-
 def quiet_context():
     """A context (contextvars) in which numpy's floating-point warnings are
     off, for the model's sub-steps: a non-finite result is reported through
@@ -299,11 +292,10 @@ class ModelSlave(Fmi2Slave):
                                 if i < self._input_count}
         self._get_index = {}                # tuple of value references -> index array
         self._set_index = {}
-        refs = [var.value_reference for var in self.vars.values()
-                if var.value_reference in self._signal_position]
-        first = min(refs, default=0)
-        if sorted(refs) == list(range(first, first + len(self._signals))) and all(
-                self._signal_position[vr] == vr - first for vr in refs):
+        # the window needs the signals at consecutive value references, in
+        # the array's order (pythonfmu numbers variables as registered)
+        first = min(self._signal_position, default=0)
+        if all(i == vr - first for vr, i in self._signal_position.items()):
             self._window = SignalWindow(WINDOW_VERSION, 1, self._signals.ctypes.data, first,
                                         self._input_count, len(self._signals), 0.0, 0.0,
                                         self._window_step)

@@ -480,8 +480,7 @@ class Pavement:
         parameters on the fused kernel; the steps that follow it are bitwise
         those that would have followed. Pavement.fmu's states are exact (a
         master takes one per macro step to roll back)."""
-        snapshot = getattr(self._modes, "snapshot", None)
-        snapshot = snapshot() if exact and snapshot is not None else None
+        snapshot = self._modes.snapshot() if exact else None
         if snapshot is not None:
             saved = {"fused": snapshot}
         else:
@@ -498,10 +497,6 @@ class Pavement:
 
     def set_state(self, state):
         if "fused" in state:
-            if not hasattr(self._modes, "restore"):
-                raise ParameterError("a state of the fused kernel (get_state(exact=True)) "
-                                     "cannot be set on the numpy path (fast_kernel = false, "
-                                     "or numba missing)")
             self._modes.restore(state["fused"])
         else:
             key = "exponential" if self.exponential else "zhai"
@@ -576,6 +571,17 @@ class ModeStepper(Protocol):
         own). Between a contact and its accept (mid-step) a stepper need not
         keep U''_{n-1} (f_{n-1}): NaN then."""
 
+    def snapshot(self):
+        """The stepper's own state between two steps, cheaper than state()
+        to take and put back (:meth:`restore`, into a stepper of the same
+        kind and Pavement parameters; the steps after it bitwise those that
+        would have followed), or None where state() costs nothing more or
+        mid-step."""
+
+    def restore(self, snapshot):
+        """Put back a :meth:`snapshot`; ParameterError for a stepper that
+        takes none."""
+
 
 class NumpyModes:
     """The numpy path (a :class:`ModeStepper`): the modes stepped by whole-array
@@ -631,6 +637,14 @@ class NumpyModes:
 
     def state(self):
         return self._state, self._internal
+
+    def snapshot(self):
+        # state() is already the whole state, as it is
+        return None
+
+    def restore(self, snapshot):
+        raise ParameterError("a state of the fused kernel (get_state(exact=True)) cannot be "
+                             "set on the numpy path (fast_kernel = false, or numba missing)")
 
     def displacement(self):
         return self._state.z

@@ -237,10 +237,11 @@ class InputDefect:
         for name in self.targets:
             y = base.gathered(name, base.exchanged)
             scale = self._candidate[name] = np.maximum(self.scale[name], np.abs(y))
+            defect = y - base.applied[name]
             if name in self._tires:
-                worst = max(worst, self._force_error(base, name, y - base.applied[name], scale))
+                worst = max(worst, self._force_error(base, name, defect, scale))
             else:
-                worst = max(worst, float((np.abs(y - base.applied[name]) / scale).max()))
+                worst = max(worst, float((np.abs(defect) / scale).max()))
         return worst
 
     def _force_error(self, base, name, defect, scale):

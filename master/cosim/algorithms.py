@@ -16,13 +16,13 @@ each algorithm sets, per input, its best estimate of the source output at
 t_{n+1}: extrapolated (Jacobi), freshly computed (Gauss-Seidel, for slaves
 already stepped), or iterated to a fixed point (iterative).
 """
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
 
 from vrcommon.errors import ParameterError, SimulationError
+from vrcommon.finite import all_finite
 
 #: extrapolation to t_{n+1} from y_n, y_{n-1}, y_{n-2} on a uniform step:
 #: the Lagrange polynomial of that order through the newest points (what
@@ -219,9 +219,7 @@ class Algorithm:
     def _read(self, name):
         names = self.read_of[name]
         values = np.asarray(self.slaves[name].get_outputs(names), dtype=float)
-        # the sum of the list first (cheaper than a reduction at this size);
-        # the element test only when it is not finite
-        if not math.isfinite(sum(values.tolist())) and not np.isfinite(values).all():
+        if not all_finite(values):
             bad = names[int(np.flatnonzero(~np.isfinite(values))[0])]
             raise SimulationError(f"{name}: output {bad} is not finite", None)
         self.latest[name] = OutputValues(names, values, self._read_index[name])
