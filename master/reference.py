@@ -15,6 +15,7 @@ import numpy as np
 from vrcommon.errors import SimulationError
 from vrcommon.integrators import check_stable_step
 from vehicle_fmu import Vehicle
+from vehicle_fmu import kernels as vehicle_kernels
 from pavement_fmu import Pavement
 from . import interrupts
 from .config import step_count, with_strain_line
@@ -35,10 +36,16 @@ def preroll_vehicle(vehicle, road, duration, dt):
     t_start = -steps * dt
     x, _, vx = vehicle.contact_positions(t_start)
     vehicle.start(*road.rigid_surface(x, vx))
-    for k in range(1, steps + 1):
-        vehicle.predict(dt)
-        x, _, vx = vehicle.contact_positions(t_start + k * dt)
-        vehicle.accept(*road.rigid_surface(x, vx))
+    if vehicle_kernels.available():
+        # the road under the tires at every step, then the steps compiled
+        x, _, vx = vehicle.contact_positions(t_start + np.arange(1, steps + 1)[:, None] * dt)
+        surface, rate = road.rigid_surface(x.ravel(), np.broadcast_to(vx, x.shape).ravel())
+        vehicle_kernels.roll(vehicle, surface.reshape(x.shape), rate.reshape(x.shape), dt)
+    else:
+        for k in range(1, steps + 1):
+            vehicle.predict(dt)
+            x, _, vx = vehicle.contact_positions(t_start + k * dt)
+            vehicle.accept(*road.rigid_surface(x, vx))
     return vehicle.state.z.copy(), vehicle.state.v.copy()
 
 

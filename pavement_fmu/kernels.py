@@ -65,7 +65,6 @@ the serial one.
 **Cache.** ``cache=True``. numba only watches this file, so the kernels close
 over a fingerprint of the law functions' code: editing a law recompiles.
 """
-import hashlib
 import logging
 import math
 import multiprocessing
@@ -73,6 +72,7 @@ import multiprocessing
 import numpy as np
 
 from vrcommon import integrators
+from vrcommon.compiled import code_fingerprint, import_numba
 from vrcommon.errors import SimulationError
 from vrcommon.integrators import oscillator_propagator, zhai_weights
 from . import laws
@@ -80,12 +80,7 @@ from .params import PARALLEL_MIN_MODES
 
 log = logging.getLogger(__name__)
 
-try:
-    import numba
-    _IMPORT_ERROR = None
-except Exception as exc:                      # not installed, or a broken install
-    numba = None
-    _IMPORT_ERROR = exc
+numba, _IMPORT_ERROR = import_numba()
 
 #: about this many modes per block of rows (the unit of the parallel loop and
 #: of the contact's partial sums)
@@ -132,15 +127,8 @@ def resolve_threads(setting, modes):
 
 
 def laws_fingerprint():
-    """A hash of the law functions' code (bytecode, constants, names): not of
-    their source, which a module loaded from an FMU's deleted temporary
-    folder no longer has."""
-    h = hashlib.sha256()
-    for f in LAWS:
-        code = f.__code__
-        h.update(code.co_code)
-        h.update(repr((code.co_consts, code.co_names, code.co_varnames)).encode())
-    return h.hexdigest()
+    """The cache key of the law functions' code (vrcommon.compiled)."""
+    return code_fingerprint(LAWS)
 
 
 #: rows computed before their share of the contact is added (the block's

@@ -135,3 +135,49 @@ def test_damper_asymmetry_stiffens_rebound():
 def test_tire_force_law():
     assert tire_force(0.01, 0.0, 1e6, 600.0, 0.0) == pytest.approx(1e4)
     assert tire_force(0.01, 0.1, 1e6, 600.0, 10.0) == pytest.approx(1e4 * 1.1 + 60.0)
+
+
+def test_compiled_roll_is_the_python_loop_bit_for_bit():
+    """vehicle_fmu.kernels.roll (the pre-roll's compiled loop) against the
+    Vehicle's own predict/accept loop on the same road surface: every
+    array of the state identical, from the integrator's first step (Taylor
+    weights) and from a later one; nonlinear springs, an asymmetric damper
+    and a non-default damper exponent, so every law is exercised."""
+    from vehicle_fmu import kernels
+    assert kernels.available(), (f"numba does not import ({kernels._IMPORT_ERROR}); it is a "
+                                 "declared dependency")
+    params = VehicleParams(beta2=30.0, beta4=0.4, damper_exponent=1.4, beta1=0.05)
+    rng = np.random.default_rng(3)
+    steps, dt = 400, 5e-4
+    t = np.arange(1, 2 * steps + 1)[:, None] * dt
+    surface = 0.01 * np.sin(40.0 * t + rng.uniform(0, 6, 4))
+    rate = 0.4 * np.cos(40.0 * t + rng.uniform(0, 6, 4))
+    python, compiled = Vehicle(params), Vehicle(params)
+    for vehicle in (python, compiled):
+        vehicle.start(surface[0] * 0.0, rate[0] * 0.0)
+    for k in range(2 * steps):
+        python.predict(dt)
+        python.accept(surface[k], rate[k])
+    kernels.roll(compiled, surface[:steps], rate[:steps], dt)     # the first step in it
+    kernels.roll(compiled, surface[steps:], rate[steps:], dt)     # a later one
+    for name in ("z", "v", "a", "a_prev"):
+        assert getattr(compiled.state, name).tobytes() == getattr(python.state, name).tobytes(), name
+    assert compiled.state.steps == python.state.steps == 2 * steps
+    assert np.abs(python.state.z[3:]).max() > 1e-3          # the wheels did move
+
+
+def test_preroll_without_numba_is_the_compiled_preroll(monkeypatch):
+    """master.reference.preroll_vehicle takes the compiled loop when numba
+    imports and the Python loop otherwise: the same state bit for bit, on
+    the paper's road with its rear tires' phase (the road sampled at every
+    step beforehand, against step by step)."""
+    from master.reference import preroll_vehicle
+    from pavement_fmu.road import RoadProfile
+    from vehicle_fmu import kernels
+    road = RoadProfile(3.4e-3, 2.3, paper_phase=True)
+    compiled = preroll_vehicle(Vehicle(), road, 0.5, 5e-4)
+    monkeypatch.setattr(kernels, "available", lambda: False)
+    python = preroll_vehicle(Vehicle(), road, 0.5, 5e-4)
+    for a, b in zip(compiled, python):
+        assert a.tobytes() == b.tobytes()
+    assert np.abs(compiled[0]).max() > 1e-4

@@ -61,6 +61,28 @@ def damper_force(rate, csl, beta4, exponent):
     return csl * (1.0 + beta4 * direction) * direction * np.abs(rate) ** exponent
 
 
+def suspension_extension(z, corner_map):
+    """Extension of the four suspensions (m), ds_i = zb + a_i theta + b_i phi
+    - zt_i, for coordinates z (7,); corner_map (4, 3) the map from (zb,
+    theta, phi) to the corners (1, m, m)."""
+    return corner_map @ z[:3] - z[3:]
+
+
+def generalized_forces(z, v, dynamic_tire_force, corner_map, ksl, csl, beta2, beta3, beta4,
+                       exponent):
+    """Right-hand side of eq. (7) as forces (N, N m), shape (7,): the
+    suspensions' spring (eq. 2) and damper (eq. 3) forces on the body and the
+    wheels, and the tires' dynamic forces (N) on the wheels. z (7,) (m, rad),
+    v (7,) (m/s, rad/s); corner_map as :func:`suspension_extension`; ksl
+    (N/m), csl (N (s/m)^p), beta2 (1/m), beta3 (1/m^2), beta4 (1), exponent
+    p (1) per eq. (2)-(3), one of each per corner where an array."""
+    corner = (suspension_spring_force(suspension_extension(z, corner_map), ksl, beta2, beta3)
+              + damper_force(suspension_extension(v, corner_map), csl, beta4, exponent))
+    body = -corner_map.T @ corner
+    wheels = corner + dynamic_tire_force
+    return np.concatenate((body, wheels))
+
+
 class Vehicle:
     """The vehicle's equations of motion and its integrator state.
 
@@ -96,7 +118,7 @@ class Vehicle:
     # -- kinematics and forces -------------------------------------------------
     def suspension_extension(self, z):
         """Extension of the four suspensions (m) for coordinates z (7,)."""
-        return self.corner_map @ z[:3] - z[3:]
+        return suspension_extension(z, self.corner_map)
 
     def contact_positions(self, t):
         """Contact points (x, y) on the plate (m) and their x-speed (m/s) at t (s)."""
@@ -131,13 +153,8 @@ class Vehicle:
     def generalized_forces(self, z, v, dynamic_tire_force):
         """Right-hand side of eq. (7) as forces (N, N m), shape (7,)."""
         p = self.params
-        ext = self.suspension_extension(z)
-        ext_rate = self.suspension_extension(v)
-        corner = (suspension_spring_force(ext, self.ksl, p.beta2, p.beta3)
-                  + damper_force(ext_rate, self.csl, p.beta4, p.damper_exponent))
-        body = -self.corner_map.T @ corner
-        wheels = corner + dynamic_tire_force
-        return np.concatenate([body, wheels])
+        return generalized_forces(z, v, dynamic_tire_force, self.corner_map, self.ksl, self.csl,
+                                  p.beta2, p.beta3, p.beta4, p.damper_exponent)
 
     def acceleration(self, z, v, dynamic_tire_force):
         """Accelerations (m/s^2, rad/s^2), eq. (7) solved for Z''."""

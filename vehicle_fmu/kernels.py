@@ -1,0 +1,78 @@
+"""The vehicle on a prescribed road surface, compiled: many steps in one call.
+
+A pre-roll (master.reference.preroll_vehicle) is the vehicle alone on the
+rigid road for tens of thousands of steps, where every step in Python costs
+some 80 us of numpy calls on 7-vectors (2 s of a 4 s baseline run). The
+road under the tires is known beforehand there, so the whole loop runs
+compiled: :func:`roll` takes the surface and its rate at every step.
+
+The equations are the Python functions of :mod:`vehicle_fmu.model` and
+:mod:`vrcommon.integrators`, compiled by numba unchanged (registered as
+jitable, so the model module itself does not import numba); the loop is
+:meth:`vehicle_fmu.model.Vehicle.predict` then ``accept`` with the same
+operations in the same order, and its steps are bit for bit those of the
+Python loop (tests/test_vehicle.py). numba caches the compiled loop on
+disk; it only watches this file, so the loop closes over a fingerprint of
+the law functions' code, as pavement_fmu.kernels does: editing a law
+recompiles.
+"""
+from vrcommon.compiled import code_fingerprint, import_numba
+from vrcommon import integrators
+from . import model
+
+numba, _IMPORT_ERROR = import_numba()
+
+#: the Python functions the loop compiles: their code is in the cache key
+LAWS = (model.tire_force, model.suspension_spring_force, model.damper_force,
+        model.suspension_extension, model.generalized_forces, integrators.zhai_update,
+        integrators.zhai_weights)
+
+
+def available():
+    """True when numba imports (else :func:`roll` is not used)."""
+    return numba is not None
+
+
+_LOOP = []
+
+
+def _build(fingerprint):
+    for law in LAWS:
+        numba.extending.register_jitable(law)
+
+    @numba.njit(cache=True)
+    def rigid_road_loop(z, v, a, a_prev, first, surface, rate, dt, psi, phi, mass, corner_map,
+                        ksl, csl, kt, ct, beta1, beta2, beta3, beta4, exponent):
+        """Zhai steps of ``dt`` (s) over the rows of surface, rate (steps, 4)
+        (m, m/s: the road under the tires at each step's end); ``first``: the
+        first of them is the integrator's first step. Returns z, v, a,
+        a_prev after the last."""
+        _key = len(fingerprint)    # noqa: F841
+        for k in range(surface.shape[0]):
+            weights = integrators.zhai_weights(dt, psi, phi, first and k == 0)
+            z, v = integrators.zhai_update(z, v, a, a_prev, dt, weights[0], weights[1],
+                                           weights[2], weights[3])
+            force = model.tire_force(surface[k] - z[3:], rate[k] - v[3:], kt, ct, beta1)
+            a_prev, a = a, model.generalized_forces(z, v, force, corner_map, ksl, csl, beta2,
+                                                    beta3, beta4, exponent) / mass
+        return z, v, a, a_prev
+
+    return rigid_road_loop
+
+
+def roll(vehicle, surface, rate, dt):
+    """Advance ``vehicle`` (vehicle_fmu.Vehicle, started) by one Zhai step of
+    ``dt`` (s) per row of ``surface`` and ``rate`` (steps, 4): the road's
+    elevation under the tires (m, up) and its rate (m/s) at each step's end,
+    as Vehicle.accept would take them. Its state is left as the Python loop
+    of predict and accept leaves it."""
+    if not _LOOP:
+        _LOOP.append(_build(code_fingerprint(LAWS)))
+    state, p = vehicle.state, vehicle.params
+    z, v, a, a_prev = _LOOP[0](
+        state.z, state.v, state.a, state.a_prev, state.steps == 0, surface, rate, float(dt),
+        state.psi, state.phi, vehicle.mass, vehicle.corner_map, vehicle.ksl, vehicle.csl,
+        vehicle.kt, vehicle.ct, float(p.beta1), float(p.beta2), float(p.beta3), float(p.beta4),
+        float(p.damper_exponent))
+    state.z, state.v, state.a, state.a_prev = z, v, a, a_prev
+    state.steps += len(surface)
