@@ -54,6 +54,16 @@ class Convoy:
         """Tangent stiffness of every tire (N/m) on the surface zc (m, up)."""
         return self._each(Vehicle.tire_stiffness, zc)
 
+    def tire_law(self):
+        """Every tire's Vehicle.tire_law, joined (the static loads as zeros for
+        a vehicle that outputs none, when another does)."""
+        laws = [m.tire_law() for m in self.members]
+        static = [law[5] for law in laws]
+        if any(s.size for s in static):
+            static = [s if s.size else np.zeros(TIRES) for s in static]
+        return tuple(np.concatenate(parts) for parts in zip(*[law[:5] for law in laws])) + (
+            np.concatenate(static),)
+
     def output_forces(self, dynamic_tire_force):
         """The forces on the pavement (N): each vehicle's output_forces."""
         return self._each(Vehicle.output_forces, dynamic_tire_force)

@@ -5,6 +5,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from vehicle_fmu import kernels as vehicle_kernels
+from vehicle_fmu.model import tire_force, tire_stiffness
+from vrcommon.compiled import code_fingerprint
 from vrcommon.errors import SimulationError
 
 TIRES = (1, 2, 3, 4)
@@ -159,6 +162,109 @@ def _neumann_solve(gain, residual, terms):
     return total
 
 
+#: what :func:`yielding_tire_newton` ends with
+CONVERGED, NOT_FINITE, NOT_CONVERGED = range(3)
+
+
+def yielding_tire_newton(zc, vzc, flexibility, guess, wheel_z, wheel_v, kt, ct, beta1, static):
+    """Newton on F - f(zc - R F) = 0 (the class doc of :class:`YieldingTires`).
+
+    zc, vzc (m, m/s) the surface without the yielding and its rate;
+    flexibility R (m/N), (tires, tires); guess a first F (N), or an empty
+    array: the forces on the unyielding surface; wheel_z, wheel_v (m, m/s)
+    the wheels' predicted displacement and velocity; kt (N/m), ct (N s/m),
+    beta1 (1/m) each tire's law (eq. 1); static (N) each tire's static load
+    when the vehicle outputs it, else an empty array.
+
+    Returns (status, surface, dynamic, forces, size, scale, evaluations):
+    CONVERGED with the surface (m) and the dynamic forces on it (N);
+    NOT_FINITE with the forces found non-finite; NOT_CONVERGED after
+    TIRE_SOLVE_MAX_ITERATIONS. ``size`` (N) the last residual, ``scale`` (N)
+    the largest force, ``evaluations`` of the tire law. Plain arithmetic on
+    arrays, so numba compiles it unchanged (:func:`_compiled_newton`).
+    """
+    have_force = guess.size > 0
+    force = guess
+    surface = zc
+    dynamic = np.zeros(zc.size)
+    stiffness = np.zeros(zc.size)
+    gain = np.zeros(flexibility.shape)
+    have_gain = False
+    norm = 0.0
+    last = np.inf
+    size = 0.0
+    scale = 0.0
+    evaluations = 0
+    for _ in range(TIRE_SOLVE_MAX_ITERATIONS):
+        if have_force:
+            surface = zc - flexibility @ force
+        dynamic = tire_force(surface - wheel_z, vzc - wheel_v, kt, ct, beta1)
+        evaluations += 1
+        new = dynamic + static if static.size > 0 else dynamic
+        if not have_force:
+            force = new
+            have_force = True
+            continue
+        residual = new - force
+        # a NaN fails every comparison below, so test it first
+        if not np.isfinite(new.sum()):
+            return NOT_FINITE, surface, dynamic, new, size, scale, evaluations
+        size = np.abs(residual).max()
+        scale = np.abs(new).max()
+        tolerance = INIT_RTOL * scale + INIT_ATOL_N
+        if not have_gain:
+            stiffness = tire_stiffness(surface - wheel_z, kt, beta1)
+            gain = stiffness.reshape(-1, 1) * flexibility
+            # the series needs |G| < 1 (its row-sum norm bounds it); a
+            # loop gain that large only comes with a run far off physics
+            norm = np.abs(gain).sum(axis=1).max()
+            have_gain = True
+        if norm < NEUMANN_MAX_GAIN:
+            step = _neumann_solve(gain, residual,
+                                  _neumann_terms(norm, size, NEUMANN_TARGET * tolerance))
+        else:
+            step = np.linalg.solve(np.eye(gain.shape[0]) + gain, residual)
+        # at forces far above the tires' (a run on its way to diverging)
+        # round-off sets a floor above that tolerance: stop at it
+        if size <= tolerance or (size > 0.5 * last and size <= ROUND_OFF_FLOOR * scale):
+            # the last Newton step, taken on the surface and on the tire
+            # law linearised there: what it leaves is beta1 kt (R step)^2,
+            # far below round-off, so the pair is the fixed point to
+            # round-off rather than to the tolerance
+            shift = flexibility @ step
+            return CONVERGED, surface - shift, dynamic - stiffness * shift, new, size, scale, \
+                evaluations
+        force = force + step
+        last = size
+    return NOT_CONVERGED, surface, dynamic, force, size, scale, evaluations
+
+
+_COMPILED_NEWTON = []
+
+
+def _compiled_newton():
+    """:func:`yielding_tire_newton` compiled by numba (cached on disk, keyed
+    on the tire laws' code as vehicle_fmu.kernels is), or the function
+    itself when numba does not import."""
+    if not _COMPILED_NEWTON:
+        if not vehicle_kernels.available():
+            _COMPILED_NEWTON.append(yielding_tire_newton)
+            return yielding_tire_newton
+        numba = vehicle_kernels.numba
+        own = (_neumann_terms, _neumann_solve, yielding_tire_newton)
+        vehicle_kernels.register(own)
+        fingerprint = code_fingerprint(vehicle_kernels.LAWS + own)
+
+        @numba.njit(cache=True)
+        def newton(zc, vzc, flexibility, guess, wheel_z, wheel_v, kt, ct, beta1, static):
+            _key = len(fingerprint)    # noqa: F841
+            return yielding_tire_newton(zc, vzc, flexibility, guess, wheel_z, wheel_v, kt, ct,
+                                        beta1, static)
+
+        _COMPILED_NEWTON.append(newton)
+    return _COMPILED_NEWTON[0]
+
+
 class YieldingTires:
     """Tire forces on the pavement (N) when the surface under the tires gives
     way to them (the static tail): F = vehicle force at the surface zc - R F.
@@ -171,11 +277,15 @@ class YieldingTires:
     the last step's forces one Newton step reaches round-off: two
     evaluations of the tire law; the second confirms the first step, and
     the last step found is applied to the surface and, linearised, to that
-    evaluation, which the vehicle keeps.
+    evaluation, which the vehicle keeps. :func:`yielding_tire_newton`,
+    compiled, does the iterations; ``evaluations`` counts its tire law's
+    evaluations at the last call.
     """
 
     def __init__(self, vehicle):
         self.vehicle = vehicle
+        self.evaluations = 0
+        self._no_guess = np.zeros(0)
 
     def solve(self, zc, vzc, flexibility, guess=None, t=0.0):
         """(surface, dynamic): the surface zc - R F (m, up) under the forces F
@@ -185,51 +295,17 @@ class YieldingTires:
         rate (m/s) without the yielding, flexibility R (m/N) shape (4, 4),
         guess a first estimate of F (default: the forces on the unyielding
         surface); the vehicle's predicted state is used."""
-        vehicle = self.vehicle
-        force = None if guess is None else np.asarray(guess, dtype=float)
-        surface = zc
-        gain = None
-        last = np.inf
-        for _ in range(TIRE_SOLVE_MAX_ITERATIONS):
-            if force is not None:
-                surface = zc - flexibility @ force
-            dynamic = vehicle.tire_forces(surface, vzc)
-            new = vehicle.output_forces(dynamic)
-            if force is None:
-                force = new
-                continue
-            residual = new - force
-            # start_forces_converged, inline (this runs twice a step; on plain
-            # floats, cheaper than numpy for four values; NaN fails the tests)
-            forces = new.tolist()
-            if not math.isfinite(sum(forces)):
-                raise SimulationError(f"diverged at t = {t:.6g} s: tire forces {forces} N on "
-                                      f"the yielding surface", t)
-            size = max(abs(v) for v in residual.tolist())
-            scale = max(abs(v) for v in forces)
-            tolerance = INIT_RTOL * scale + INIT_ATOL_N
-            if gain is None:
-                stiffness = vehicle.tire_stiffness(surface)
-                gain = stiffness[:, None] * flexibility
-                # the series needs |G| < 1 (its row-sum norm bounds it); a
-                # loop gain that large only comes with a run far off physics
-                norm = float(np.abs(gain).sum(axis=1).max())
-            if norm < NEUMANN_MAX_GAIN:
-                step = _neumann_solve(gain, residual,
-                                      _neumann_terms(norm, size, NEUMANN_TARGET * tolerance))
-            else:
-                step = np.linalg.solve(np.eye(len(gain)) + gain, residual)
-            # at forces far above the tires' (a run on its way to diverging)
-            # round-off sets a floor above that tolerance: stop at it
-            if size <= tolerance or (size > 0.5 * last and size <= ROUND_OFF_FLOOR * scale):
-                # the last Newton step, taken on the surface and on the tire
-                # law linearised there: what it leaves is beta1 kt (R step)^2,
-                # far below round-off, so the pair is the fixed point to
-                # round-off rather than to the tolerance
-                shift = flexibility @ step
-                return surface - shift, dynamic - stiffness * shift
-            force = force + step
-            last = size
+        wheel_z, wheel_v, kt, ct, beta1, static = self.vehicle.tire_law()
+        guess = self._no_guess if guess is None else np.asarray(guess, dtype=float)
+        status, surface, dynamic, forces, size, scale, self.evaluations = _compiled_newton()(
+            np.ascontiguousarray(zc, dtype=float), np.ascontiguousarray(vzc, dtype=float),
+            np.ascontiguousarray(flexibility, dtype=float), guess, wheel_z, wheel_v, kt, ct,
+            beta1, static)
+        if status == CONVERGED:
+            return surface, dynamic
+        if status == NOT_FINITE:
+            raise SimulationError(f"diverged at t = {t:.6g} s: tire forces {forces.tolist()} N "
+                                  f"on the yielding surface", t)
         # a Jacobian taken once is only wrong by the change of the tangent
         # stiffness over the iterations, of order one at compressions of tens
         # of metres: a run that has left physics

@@ -13,6 +13,7 @@ from master.study.modes import modes_for_cutoff, richardson
 from pavement_fmu import Pavement, PavementParams
 from pavement_fmu.flexibility import retained_flexibility, static_flexibility
 from pavement_fmu.tail import burgers_mode_memory
+from vrcommon.errors import SimulationError
 
 DATA = Path(__file__).resolve().parent / "data"
 
@@ -200,16 +201,21 @@ def test_yielding_tires_reach_the_fixed_point_in_two_tire_law_evaluations():
         for _ in range(20):
             solver.step()
         veh, pav, tires = solver.vehicle, solver.pavement, solver.tires
-        calls = []
         law = veh.tire_forces
-        veh.tire_forces = lambda *a, **k: calls.append(1) or law(*a, **k)
         pav.predict(solver.dt)
         veh.predict(solver.dt)
         x, y, vx = veh.contact_positions(solver.t + solver.dt)
         zc, vzc, _ = pav.contact(x, y, vx)
         R = pav.contact_flexibility(x, y)
         surface, dynamic = tires.solve(zc, vzc, R, solver.force)
-        assert len(calls) == 2
+        assert tires.evaluations == 2
+        # the solve compiled is the function as written, bit for bit
+        from master.coupling import CONVERGED, yielding_tire_newton
+        status, plain_surface, plain_dynamic, _, _, _, evaluations = yielding_tire_newton(
+            zc, vzc, R, solver.force, *veh.tire_law())
+        assert (status, evaluations) == (CONVERGED, 2)
+        assert plain_surface.tobytes() == surface.tobytes()
+        assert plain_dynamic.tobytes() == dynamic.tobytes()
         force = np.linalg.solve(R, zc - surface)          # the forces the surface yielded to
         again = law(surface, vzc)
         # the last Newton step is applied to the law linearised: the rest,
@@ -336,3 +342,24 @@ def test_patch_tail_creeps_to_the_relaxed_patch_tail():
     relaxed = _navier_patch_flexibility(s.d_base, p.K, 60.0, 8.0, keep=(73, 10))[0, 0]
     assert w == pytest.approx(relaxed * force[0], rel=1e-2)
     assert instant[0] < 0.8 * w
+
+
+def test_yielding_tires_name_a_divergence():
+    """The compiled solve hands its failures back as a status, and
+    YieldingTires raises them named: forces that are not finite (a NaN
+    surface), and a Newton that stalls (a loop gain far above one with the
+    tires' stiffness changing: R of kilometres per newton)."""
+    from master.coupling import YieldingTires
+    from vehicle_fmu import Vehicle
+    vehicle = Vehicle()
+    vehicle.start(np.zeros(4), np.zeros(4))
+    tires = YieldingTires(vehicle)
+    R = np.diag(np.full(4, 1e-9))
+    with pytest.raises(SimulationError, match=r"t = 1\.5 s: tire forces \[nan.*yielding surface"):
+        tires.solve(np.full(4, np.nan), np.zeros(4), R, np.full(4, 1e3), t=1.5)
+    with pytest.raises(SimulationError, match=r"t = 2 s: the tire forces on the yielding surface "
+                                              r"did not converge \(forces up to .* N, last change"):
+        tires.solve(np.full(4, -1.0), np.zeros(4), np.diag(np.full(4, 1e3)), np.full(4, 1e3),
+                    t=2.0)
+    surface, dynamic = tires.solve(np.full(4, 1e-3), np.zeros(4), R, np.zeros(4))
+    np.testing.assert_allclose(vehicle.tire_forces(surface, np.zeros(4)), dynamic, rtol=1e-12)

@@ -23,7 +23,7 @@ from . import model
 numba, _IMPORT_ERROR = import_numba()
 
 #: the Python functions the loop compiles: their code is in the cache key
-LAWS = (model.tire_force, model.suspension_spring_force, model.damper_force,
+LAWS = (model.tire_force, model.tire_stiffness, model.suspension_spring_force, model.damper_force,
         model.suspension_extension, model.generalized_forces, integrators.zhai_update,
         integrators.zhai_weights)
 
@@ -34,11 +34,21 @@ def available():
 
 
 _LOOP = []
+_REGISTERED = set()
+
+
+def register(functions=()):
+    """Register LAWS and ``functions`` (plain Python, numba-compilable) as
+    jitable: compiled loops call them, Python keeps calling them as they
+    are. Each once."""
+    for law in LAWS + tuple(functions):
+        if law not in _REGISTERED:
+            numba.extending.register_jitable(law)
+            _REGISTERED.add(law)
 
 
 def _build(fingerprint):
-    for law in LAWS:
-        numba.extending.register_jitable(law)
+    register()
 
     @numba.njit(cache=True)
     def rigid_road_loop(z, v, a, a_prev, first, surface, rate, dt, psi, phi, mass, corner_map,

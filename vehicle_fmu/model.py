@@ -114,6 +114,7 @@ class Vehicle:
         self.contact_dy = lever_roll
         self.static_wheel_load = self._static_wheel_loads()
         self.state = ZhaiState(np.zeros(N_DOF), np.zeros(N_DOF), np.zeros(N_DOF))
+        self._tire_law = None
 
     # -- kinematics and forces -------------------------------------------------
     def suspension_extension(self, z):
@@ -142,6 +143,19 @@ class Vehicle:
         at the current state unless z is given."""
         z = self.state.z if z is None else z
         return tire_stiffness(zc - z[3:], self.kt, self.params.beta1)
+
+    def tire_law(self):
+        """(wheel_z, wheel_v, kt, ct, beta1, static): the wheels' current
+        displacement (m) and velocity (m/s) and each tire's law, eq. (1):
+        kt (N/m), ct (N s/m), beta1 (1/m), and the static wheel load (N)
+        that output_forces adds (an empty array when it adds none); shape
+        (4,) each. What a compiled solve of the tire forces takes
+        (master.coupling.yielding_tire_newton)."""
+        if self._tire_law is None:
+            p = self.params
+            static = self.static_wheel_load if p.static_loads else np.zeros(0)
+            self._tire_law = (self.kt, self.ct, np.full(4, float(p.beta1)), static)
+        return (self.state.z[3:], self.state.v[3:]) + self._tire_law
 
     def output_forces(self, dynamic_tire_force):
         """Tire force on the pavement as output: dynamic part, plus the static
