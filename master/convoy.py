@@ -25,13 +25,14 @@ class Convoy:
     Parameters
     ----------
     params : sequence of VehicleParams, one per vehicle
+    compiled : each Vehicle's ``compiled``
 
     Attributes: ``members`` (the Vehicle models), ``static_wheel_load`` (N,
     shape (4 N,)).
     """
 
-    def __init__(self, params):
-        self.members = [Vehicle(p) for p in params]
+    def __init__(self, params, compiled=False):
+        self.members = [Vehicle(p, compiled) for p in params]
         self.static_wheel_load = np.concatenate([m.static_wheel_load for m in self.members])
         self._parts = [slice(TIRES * k, TIRES * (k + 1)) for k in range(len(self.members))]
 

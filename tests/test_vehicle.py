@@ -181,3 +181,18 @@ def test_preroll_without_numba_is_the_compiled_preroll(monkeypatch):
     for a, b in zip(compiled, python):
         assert a.tobytes() == b.tobytes()
     assert np.abs(compiled[0]).max() > 1e-4
+
+
+def test_compiled_accelerations_are_numpys_bit_for_bit():
+    """Vehicle(compiled=True), the reference solver's, against the numpy
+    form of eq. (7) over a thousand random states and tire forces, with
+    nonlinear springs and an asymmetric damper of exponent 1.4."""
+    params = VehicleParams(beta2=30.0, beta4=0.4, damper_exponent=1.4)
+    compiled, plain = Vehicle(params, compiled=True), Vehicle(params)
+    assert compiled._compiled_acceleration is not None and plain._compiled_acceleration is None
+    rng = np.random.default_rng(11)
+    for _ in range(1000):
+        z, v = rng.normal(0, 1e-2, 7), rng.normal(0, 0.3, 7)
+        force = rng.normal(0, 2e3, 4)
+        assert (compiled.acceleration(z, v, force).tobytes()
+                == plain.acceleration(z, v, force).tobytes())

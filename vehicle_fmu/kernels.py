@@ -70,6 +70,29 @@ def _build(fingerprint):
     return rigid_road_loop
 
 
+_ACCELERATION = []
+
+
+def acceleration():
+    """Eq. (7) solved for Z'' compiled: f(z, v, dynamic_tire_force, mass,
+    corner_map, ksl, csl, beta2, beta3, beta4, exponent) ->
+    model.generalized_forces(...) / mass, bit for bit the numpy form (a few
+    us a call against some 30 us of numpy calls on 7-vectors)."""
+    if not _ACCELERATION:
+        register()
+        fingerprint = code_fingerprint(LAWS)
+
+        @numba.njit(cache=True)
+        def compiled_acceleration(z, v, dynamic_tire_force, mass, corner_map, ksl, csl, beta2,
+                                  beta3, beta4, exponent):
+            _key = len(fingerprint)    # noqa: F841
+            return model.generalized_forces(z, v, dynamic_tire_force, corner_map, ksl, csl,
+                                            beta2, beta3, beta4, exponent) / mass
+
+        _ACCELERATION.append(compiled_acceleration)
+    return _ACCELERATION[0]
+
+
 def roll(vehicle, surface, rate, dt):
     """Advance ``vehicle`` (vehicle_fmu.Vehicle, started) by one Zhai step of
     ``dt`` (s) per row of ``surface`` and ``rate`` (steps, 4): the road's

@@ -89,6 +89,11 @@ class Vehicle:
     Parameters
     ----------
     params : VehicleParams
+    compiled : bool
+        The accelerations by eq. (7) compiled (vehicle_fmu.kernels, bit for
+        bit the numpy form) when numba imports: the reference solver's
+        choice. Vehicle.fmu keeps numpy, so that a host's fresh process does
+        not compile (or cache in the FMU's temporary folder).
 
     Attributes
     ----------
@@ -96,8 +101,13 @@ class Vehicle:
         Z, V, A of shape (7,), see the module docstring.
     """
 
-    def __init__(self, params=None):
+    def __init__(self, params=None, compiled=False):
         self.params = params if params is not None else VehicleParams()
+        self._compiled_acceleration = None
+        if compiled:
+            from . import kernels
+            if kernels.available():
+                self._compiled_acceleration = kernels.acceleration()
         p = self.params
         self.mass = np.array([p.m1, p.m2, p.m3, p.mt1, p.mt2, p.mt3, p.mt4])
         lever_pitch = np.array([-p.l1, p.l2, -p.l1, p.l2])
@@ -113,6 +123,9 @@ class Vehicle:
         self.contact_dx = np.array([p.l1, -p.l2, p.l1, -p.l2])
         self.contact_dy = lever_roll
         self.static_wheel_load = self._static_wheel_loads()
+        #: what the compiled acceleration takes after z, v and the tire forces
+        self._suspension = (self.mass, self.corner_map, self.ksl, self.csl, float(p.beta2),
+                            float(p.beta3), float(p.beta4), float(p.damper_exponent))
         self.state = ZhaiState(np.zeros(N_DOF), np.zeros(N_DOF), np.zeros(N_DOF))
         self._tire_law = None
 
@@ -172,6 +185,9 @@ class Vehicle:
 
     def acceleration(self, z, v, dynamic_tire_force):
         """Accelerations (m/s^2, rad/s^2), eq. (7) solved for Z''."""
+        if self._compiled_acceleration is not None:
+            return self._compiled_acceleration(z, v, np.asarray(dynamic_tire_force, dtype=float),
+                                               *self._suspension)
         return self.generalized_forces(z, v, dynamic_tire_force) / self.mass
 
     def max_stable_step(self):
