@@ -14,6 +14,7 @@ one vehicle takes the calls it always took.
 import numpy as np
 
 from vehicle_fmu import Vehicle
+from vrcommon.finite import all_finite
 
 #: the tires of one vehicle
 TIRES = 4
@@ -92,7 +93,7 @@ class Convoy:
 
     def is_finite(self):
         """Every vehicle's accelerations are finite."""
-        return all(np.isfinite(m.state.a).all() for m in self.members)
+        return all(all_finite(m.state.a) for m in self.members)
 
     def outputs(self):
         """Each vehicle's coordinates (7) and body acceleration, joined in the

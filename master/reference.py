@@ -13,6 +13,7 @@ import time as _time
 import numpy as np
 
 from vrcommon.errors import SimulationError
+from vrcommon.finite import all_finite
 from vrcommon.integrators import check_stable_step
 from vehicle_fmu import Vehicle
 from vehicle_fmu import kernels as vehicle_kernels
@@ -133,12 +134,12 @@ class ReferenceSolver:
             self.zc, self.w = surface, self.w + (self.zc - surface)
         self.force = veh.output_forces(veh.accept(self.zc, vzc, dynamic))
         pav.accept(self.force, x, y)
-        if not (np.isfinite(self.force).all() and self._vehicles_finite()):
+        if not (all_finite(self.force) and self._vehicles_finite()):
             raise SimulationError(f"reference solver diverged at t = {self.t:.6g} s", self.t)
 
     def _vehicles_finite(self):
         veh = self.vehicle
-        return veh.is_finite() if self._convoy else np.isfinite(veh.state.a).all()
+        return veh.is_finite() if self._convoy else all_finite(veh.state.a)
 
     def record(self, recorder):
         veh = self.vehicle
