@@ -1,4 +1,5 @@
-"""The vehicle on a prescribed road surface, compiled: many steps in one call.
+"""The vehicle's equations compiled: many steps on a prescribed road in one
+call (:func:`roll`), and the accelerations of one step (:func:`acceleration`).
 
 A pre-roll (master.reference.preroll_vehicle) is the vehicle alone on the
 rigid road for tens of thousands of steps, where every step in Python costs
@@ -22,10 +23,10 @@ from . import model
 
 numba, _IMPORT_ERROR = import_numba()
 
-#: the Python functions the loop compiles: their code is in the cache key
+#: the Python functions the compiled code runs: their code is in the cache key
 LAWS = (model.tire_force, model.tire_stiffness, model.suspension_spring_force, model.damper_force,
-        model.suspension_extension, model.generalized_forces, integrators.zhai_update,
-        integrators.zhai_weights)
+        model.suspension_extension, model.generalized_forces, model.accelerations,
+        integrators.zhai_update, integrators.zhai_weights)
 
 
 def available():
@@ -63,8 +64,8 @@ def _build(fingerprint):
             z, v = integrators.zhai_update(z, v, a, a_prev, dt, weights[0], weights[1],
                                            weights[2], weights[3])
             force = model.tire_force(surface[k] - z[3:], rate[k] - v[3:], kt, ct, beta1)
-            a_prev, a = a, model.generalized_forces(z, v, force, corner_map, ksl, csl, beta2,
-                                                    beta3, beta4, exponent) / mass
+            a_prev, a = a, model.accelerations(z, v, force, mass, corner_map, ksl, csl, beta2,
+                                               beta3, beta4, exponent)
         return z, v, a, a_prev
 
     return rigid_road_loop
@@ -74,10 +75,9 @@ _ACCELERATION = []
 
 
 def acceleration():
-    """Eq. (7) solved for Z'' compiled: f(z, v, dynamic_tire_force, mass,
-    corner_map, ksl, csl, beta2, beta3, beta4, exponent) ->
-    model.generalized_forces(...) / mass, bit for bit the numpy form (a few
-    us a call against some 30 us of numpy calls on 7-vectors)."""
+    """model.accelerations (eq. 7 solved for Z'') compiled, bit for bit the
+    numpy form: a few us a call against some 30 us of numpy calls on
+    7-vectors (Vehicle(compiled=True))."""
     if not _ACCELERATION:
         register()
         fingerprint = code_fingerprint(LAWS)
@@ -86,8 +86,8 @@ def acceleration():
         def compiled_acceleration(z, v, dynamic_tire_force, mass, corner_map, ksl, csl, beta2,
                                   beta3, beta4, exponent):
             _key = len(fingerprint)    # noqa: F841
-            return model.generalized_forces(z, v, dynamic_tire_force, corner_map, ksl, csl,
-                                            beta2, beta3, beta4, exponent) / mass
+            return model.accelerations(z, v, dynamic_tire_force, mass, corner_map, ksl, csl,
+                                       beta2, beta3, beta4, exponent)
 
         _ACCELERATION.append(compiled_acceleration)
     return _ACCELERATION[0]

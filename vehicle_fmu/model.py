@@ -83,6 +83,14 @@ def generalized_forces(z, v, dynamic_tire_force, corner_map, ksl, csl, beta2, be
     return np.concatenate((body, wheels))
 
 
+def accelerations(z, v, dynamic_tire_force, mass, corner_map, ksl, csl, beta2, beta3, beta4,
+                  exponent):
+    """Eq. (7) solved for Z'' (m/s^2, rad/s^2): :func:`generalized_forces`
+    over the masses and inertias ``mass`` (7,) (kg, kg m^2)."""
+    return generalized_forces(z, v, dynamic_tire_force, corner_map, ksl, csl, beta2, beta3,
+                              beta4, exponent) / mass
+
+
 class Vehicle:
     """The vehicle's equations of motion and its integrator state.
 
@@ -123,7 +131,7 @@ class Vehicle:
         self.contact_dx = np.array([p.l1, -p.l2, p.l1, -p.l2])
         self.contact_dy = lever_roll
         self.static_wheel_load = self._static_wheel_loads()
-        #: what the compiled acceleration takes after z, v and the tire forces
+        #: what :func:`accelerations` takes after z, v and the tire forces
         self._suspension = (self.mass, self.corner_map, self.ksl, self.csl, float(p.beta2),
                             float(p.beta3), float(p.beta4), float(p.damper_exponent))
         self.state = ZhaiState(np.zeros(N_DOF), np.zeros(N_DOF), np.zeros(N_DOF))
@@ -188,7 +196,7 @@ class Vehicle:
         if self._compiled_acceleration is not None:
             return self._compiled_acceleration(z, v, np.asarray(dynamic_tire_force, dtype=float),
                                                *self._suspension)
-        return self.generalized_forces(z, v, dynamic_tire_force) / self.mass
+        return accelerations(z, v, dynamic_tire_force, *self._suspension)
 
     def max_stable_step(self):
         """Largest Zhai step (s) for the linearised vehicle on a rigid road:
