@@ -159,3 +159,45 @@ def test_bad_algorithm_options():
         JacobiAlgorithm(slaves, conns, 0.0)
     with pytest.raises(ParameterError, match="unknown slave"):
         JacobiAlgorithm(slaves, [Connection("A", "x", "C", "u")], 0.1)
+
+
+def test_a_prediction_is_the_callers_to_write_to():
+    # Gauss-Seidel overwrites the prediction slave by slave: a zero-order
+    # prediction is the newest point's values, but not its array
+    ex = Extrapolator(0)
+    ex.push(np.array([1.0, 2.0]), 0)
+    ex.predict(1)[:] = 7.0
+    assert ex.predict(1).tolist() == [1.0, 2.0] and ex.history[0].tolist() == [1.0, 2.0]
+
+
+@pytest.mark.parametrize("cls, extrapolation", [(JacobiAlgorithm, 1), (JacobiAlgorithm, 2),
+                                                (GaussSeidelAlgorithm, 0),
+                                                (GaussSeidelAlgorithm, 1),
+                                                (IterativeAlgorithm, 1)])
+def test_what_a_step_published_and_a_saved_state_are_never_written_to_later(cls, extrapolation):
+    """A communication point and a saved state hold the algorithm's
+    latest, exchanged and applied as they are (no copies): later steps
+    (start-up iterations, explicit steps, a restore) leave them, and the
+    history saved, as they were, byte by byte."""
+    slaves, conns = system()
+    alg = cls(slaves, conns, 0.05, extrapolation=extrapolation)
+    alg.initialize()
+
+    def as_bytes(latest, exchanged, applied):
+        return ([(n, v.values.tobytes()) for n, v in latest.items()],
+                [(n, v.tobytes()) for n, v in exchanged.items()],
+                [(n, v.tobytes()) for n, v in applied.items()])
+
+    published, states = [], []
+    for n in range(6):
+        published.append(((alg.latest, alg.exchanged, alg.applied),
+                          as_bytes(alg.latest, alg.exchanged, alg.applied)))
+        state = alg.get_state()
+        states.append((state, [h.tobytes() for h in state[0][0]]))
+        alg.do_step(n)
+    alg.set_state(states[2][0])
+    alg.do_step(2)
+    for dicts, saved in published:
+        assert as_bytes(*dicts) == saved
+    for state, history in states:
+        assert [h.tobytes() for h in state[0][0]] == history

@@ -174,7 +174,7 @@ class InputDefect:
     source outputs read there.
 
     ``error(base)`` is max_i |y_i - u_i| / s_i over every input i of every
-    slave, y_i the source output (``base.gathered`` of what was read), u_i
+    slave, y_i the source output (what was read, at ``base.input_index``), u_i
     the value set (``base.applied``), s_i the largest |y_i| so far (at
     least ``floor``, in the signal's unit); the scales grow only through
     ``accept``, so a rejected step leaves them as they were.
@@ -233,9 +233,9 @@ class InputDefect:
         self.accept()
 
     def error(self, base):
-        worst = 0.0
+        worst, read = 0.0, base.joined(base.exchanged)
         for name in self.targets:
-            y = base.gathered(name, base.exchanged)
+            y = read[base.input_index[name]]
             scale = self._candidate[name] = np.maximum(self.scale[name], np.abs(y))
             defect = y - base.applied[name]
             if name in self._tires:
@@ -304,7 +304,9 @@ def step_bounds(tick, tolerance, estimator="richardson", step_min=None, step_max
 
 
 def _point(alg, t):
-    return Point(t, dict(alg.latest), dict(alg.exchanged), dict(alg.applied))
+    # no copies: an algorithm publishes new dicts at every step (master.
+    # cosim.algorithms.Algorithm)
+    return Point(t, alg.latest, alg.exchanged, alg.applied)
 
 
 class Driver:

@@ -102,18 +102,22 @@ class Extrapolator:
         self._integer = True
 
     def push(self, values, at):
-        self.history = [np.array(values, dtype=float)] + self.history[:self.order]
+        """Add the point ``values`` at abscissa ``at``; a float array is
+        kept as it is (not copied): the caller hands over a new one and
+        never writes to it again."""
+        self.history = [np.asarray(values, dtype=float)] + self.history[:self.order]
         self.abscissae = [at] + self.abscissae[:self.order]
         # once false it stays so until set_state: the weights are then
         # computed afresh, the same numbers the cache would give
         self._integer = self._integer and type(at) is int
 
     def predict(self, at):
-        """Estimate at abscissa ``at``; lower order while the history is short."""
+        """Estimate at abscissa ``at`` (a new array, the caller's to write
+        to); lower order while the history is short."""
         history = self.history
         order = self.order if len(history) > self.order else len(history) - 1
         if order == 0:
-            return history[0]
+            return history[0].copy()
         abscissae = self.abscissae[:order + 1]
         if self._integer and type(at) is int:
             key = tuple([at - x for x in abscissae])
@@ -154,6 +158,13 @@ class Algorithm:
     exact and the order holds from the first step (a zero-order first step
     leaves an O(H) error in direct-feedthrough outputs, such as the tire
     force, that a max-error norm keeps).
+
+    A step works on the *joined* vector: every slave's exchanged outputs
+    in slave order (``joined``), the extrapolation's unit; each target's
+    inputs are one index into it (``input_index``). What a step publishes,
+    ``latest``, ``exchanged`` and ``applied``, are new dicts of new arrays
+    at every step, never written to afterwards: a communication point
+    (master.cosim.adaptive.Point) and a saved state hold them as they are.
     """
 
     name = "base"
@@ -178,18 +189,28 @@ class Algorithm:
             if c.output not in self.outputs_of[c.source]:
                 self.outputs_of[c.source].append(c.output)
             self.inputs_of[c.target].append(c)
-        # a target's inputs are set in one call, grouped by source: per
-        # source, the positions of its outputs in its exchanged vector
+        #: {slave: its part (a slice) of the joined vector}
+        self._parts, start = {}, 0
+        for name in self.slaves:
+            self._parts[name] = slice(start, start + len(self.outputs_of[name]))
+            start += len(self.outputs_of[name])
+        #: "slave.output" of each place of the joined vector
+        self._joined_names = tuple(f"{name}.{o}" for name, outs in self.outputs_of.items()
+                                   for o in outs)
+        # a target's inputs are set in one call, grouped by source: their
+        # names, and their places in the joined vector
         self.input_names = {}
-        self._gather = {}
+        self.input_index = {}
         for target, conns in self.inputs_of.items():
             sources = list(dict.fromkeys(c.source for c in conns))
             grouped = [c for source in sources for c in conns if c.source == source]
             self.input_names[target] = tuple(c.input for c in grouped)
-            self._gather[target] = [
-                (source, np.array([self.outputs_of[source].index(c.output)
-                                   for c in grouped if c.source == source], dtype=np.intp))
-                for source in sources]
+            self.input_index[target] = np.array(
+                [self._parts[c.source].start + self.outputs_of[c.source].index(c.output)
+                 for c in grouped], dtype=np.intp)
+        #: {slave with inputs: (slave, input names, input index)}
+        self._targets = {name: (self.slaves[name], self.input_names[name], index)
+                         for name, index in self.input_index.items() if len(index)}
         # what is read after each step: the exchanged outputs, then what an
         # observer asked for (one get call per slave and step)
         self.read_of = {name: tuple(outs) for name, outs in self.outputs_of.items()}
@@ -197,13 +218,9 @@ class Algorithm:
             self.read_of[name] += tuple(o for o in outs if o not in self.read_of[name])
         self._read_index = {name: {o: i for i, o in enumerate(outs)}
                             for name, outs in self.read_of.items()}
-        #: one history of every slave's exchanged outputs joined (slave
-        #: order, ``_parts`` slices it): one extrapolation a step for all
+        self._exchanged_count = {name: len(outs) for name, outs in self.outputs_of.items()}
+        #: one history of the joined vector: one extrapolation a step for all
         self.extrapolator = Extrapolator(extrapolation)
-        self._parts, start = {}, 0
-        for name in self.slaves:
-            self._parts[name] = slice(start, start + len(self.outputs_of[name]))
-            start += len(self.outputs_of[name])
         #: {slave: OutputValues} of everything read at the last step
         self.latest = {}
         #: {slave: array of the exchanged outputs (outputs_of order)} at the last step
@@ -217,63 +234,67 @@ class Algorithm:
         return n * self.step
 
     def _read(self, name):
+        """Read slave ``name``: (OutputValues of all it read, its exchanged
+        outputs)."""
         names = self.read_of[name]
         values = np.asarray(self.slaves[name].get_outputs(names), dtype=float)
         if not all_finite(values):
             bad = names[int(np.flatnonzero(~np.isfinite(values))[0])]
             raise SimulationError(f"{name}: output {bad} is not finite", None)
-        self.latest[name] = OutputValues(names, values, self._read_index[name])
-        self.exchanged[name] = exchanged = values[:len(self.outputs_of[name])]
-        return exchanged
+        return (OutputValues(names, values, self._read_index[name]),
+                values[:self._exchanged_count[name]])
+
+    def _read_all(self):
+        """Read every slave: new ``latest`` and ``exchanged`` (class
+        docstring); returns the joined vector read."""
+        latest, exchanged, parts = {}, {}, []
+        for name in self.slaves:
+            latest[name], exchanged[name] = self._read(name)
+            parts.append(exchanged[name])
+        self.latest, self.exchanged = latest, exchanged
+        return np.concatenate(parts)
+
+    def _apply(self, name, joined, applied):
+        """Set the inputs of slave ``name``, if it has any, from the joined
+        vector ``joined``, and note them in ``applied`` (a new array)."""
+        target = self._targets.get(name)
+        if target is not None:
+            slave, names, index = target
+            inputs = applied[name] = joined[index]
+            slave.set_inputs(names, inputs)
 
     @property
     def history_length(self):
         """Communication points in the extrapolation's history."""
         return len(self.extrapolator.history)
 
-    def _joined(self):
-        """The exchanged outputs of every slave, joined in slave order."""
-        return np.concatenate([self.exchanged[name] for name in self.slaves])
+    def joined(self, values):
+        """The joined vector of {slave: exchanged array} (class docstring)."""
+        return np.concatenate([values[name] for name in self.slaves])
+
+    def gathered(self, target, source_values):
+        """The inputs of ``target`` (input_names order; empty when it has
+        none) from {source: exchanged array}."""
+        return self.joined(source_values)[self.input_index[target]]
 
     def initialize(self):
-        for name in self.slaves:
-            self._read(name)
-        self.extrapolator.push(self._joined(), 0)
+        joined = self._read_all()
+        self.extrapolator.push(joined, 0)
         # the start is consistent: each input holds the output it is connected to
-        for name in self.slaves:
-            inputs = self.gathered(name, self.exchanged)
-            if inputs is not None:
-                self.applied[name] = inputs
+        self.applied = {name: joined[index] for name, (_, _, index) in self._targets.items()}
         self._update_scale()
 
     def _update_scale(self):
         for name, values in self.exchanged.items():
             np.maximum(self.scale[name], np.abs(values), out=self.scale[name])
 
-    def gathered(self, target, source_values):
-        """The inputs of ``target`` (input_names order) from {source:
-        exchanged array}, or None when it has none."""
-        parts = [source_values[source][index] for source, index in self._gather[target]]
-        if not parts:
-            return None
-        return parts[0] if len(parts) == 1 else np.concatenate(parts)
-
-    def _set_inputs(self, target, source_values):
-        """Set the inputs of ``target`` from {source: exchanged array}."""
-        inputs = self.gathered(target, source_values)
-        if inputs is not None:
-            self.slaves[target].set_inputs(self.input_names[target], inputs)
-            self.applied[target] = inputs
-
-    def _predicted(self, at):
-        joined = self.extrapolator.predict(at)
-        return {name: joined[part] for name, part in self._parts.items()}
-
-    def _finish(self, at, coupled=False):
+    def _finish(self, at, joined, coupled=False):
+        """End a step at abscissa ``at`` with the joined vector read,
+        ``joined`` (a new array, kept by the history)."""
         if coupled:
             # the scales only serve the convergence test of coupled steps
             self._update_scale()
-        self.extrapolator.push(self._joined(), at)
+        self.extrapolator.push(joined, at)
 
     def do_step(self, n):
         """Advance from t_n to t_{n+1}; returns a StepReport."""
@@ -312,27 +333,25 @@ class Algorithm:
         naming the time, the iteration count and the worst variable."""
         states = {name: slave.get_state() for name, slave in self.slaves.items()}
         try:
-            guess = self._predicted(at)
+            guess = self.extrapolator.predict(at)
             for iteration in range(1, max_iterations + 1):
+                applied = {}
                 for name in self.slaves:
-                    self._set_inputs(name, guess)
+                    self._apply(name, guess, applied)
+                self.applied = applied
                 for slave in self.slaves.values():
                     slave.do_step(t, h)
-                for name in self.slaves:
-                    self._read(name)
+                joined = self._read_all()
                 worst, where = 0.0, None
-                for name, values in self.exchanged.items():
-                    if not len(values):
-                        continue
-                    err = np.abs(values - guess[name]) / np.maximum(self.scale[name],
-                                                                    np.abs(values))
+                if len(joined):
+                    err = np.abs(joined - guess) / np.maximum(self.joined(self.scale),
+                                                              np.abs(joined))
                     i = int(np.argmax(err))
-                    if err[i] > worst:
-                        worst, where = float(err[i]), f"{name}.{self.outputs_of[name][i]}"
+                    worst, where = float(err[i]), self._joined_names[i]
                 if worst <= tolerance:
-                    self._finish(at, coupled=True)
+                    self._finish(at, joined, coupled=True)
                     return StepReport(True, iteration, worst)
-                guess = dict(self.exchanged)
+                guess = joined
                 if iteration < max_iterations:
                     for name, slave in self.slaves.items():
                         slave.set_state(states[name])
@@ -351,14 +370,13 @@ class JacobiAlgorithm(Algorithm):
     name = "jacobi"
 
     def _explicit_step(self, t, h, at):
-        predicted = self._predicted(at)
+        predicted, applied = self.extrapolator.predict(at), {}
         for name in self.slaves:
-            self._set_inputs(name, predicted)
+            self._apply(name, predicted, applied)
+        self.applied = applied
         for slave in self.slaves.values():
             slave.do_step(t, h)
-        for name in self.slaves:
-            self._read(name)
-        self._finish(at)
+        self._finish(at, self._read_all())
         return EXPLICIT_STEP
 
 
@@ -376,12 +394,16 @@ class GaussSeidelAlgorithm(Algorithm):
                                  f"({', '.join(self.slaves)})")
 
     def _explicit_step(self, t, h, at):
-        values = self._predicted(at)
+        # the prediction (a new array), each slave's part overwritten with
+        # what it read once stepped: at the end, the joined vector read
+        values, latest, exchanged, applied = self.extrapolator.predict(at), {}, {}, {}
         for name in self.order:
-            self._set_inputs(name, values)
+            self._apply(name, values, applied)
             self.slaves[name].do_step(t, h)
-            values[name] = self._read(name)
-        self._finish(at)
+            latest[name], exchanged[name] = self._read(name)
+            values[self._parts[name]] = exchanged[name]
+        self.latest, self.exchanged, self.applied = latest, exchanged, applied
+        self._finish(at, values)
         return EXPLICIT_STEP
 
 
