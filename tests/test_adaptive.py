@@ -775,3 +775,44 @@ def test_bad_adaptive_options_are_one_clear_error(kw, match):
     options.update(kw)
     with pytest.raises(ParameterError, match=match):
         AdaptiveAlgorithm(base, TICK, 100, **options)
+
+
+@pytest.mark.parametrize("vehicles", [1, 2])
+def test_the_recording_observer_gathers_an_algorithms_read_as_column_by_column(vehicles):
+    """RecordingObserver takes a row from the joined values an algorithm
+    read (ReadValues.joined, one index) and from any mapping of mappings
+    by name: the same rows, byte by byte, over Gauss-Seidel stepping the
+    pavement first (a ReadValues filled in another order than the slaves')."""
+    from master.cosim.observers import RecordingObserver
+    from master.coupling import convoy_connections, vehicle_slaves
+
+    class Reading:
+        """A slave that steps nothing and reads new random values each step."""
+        def __init__(self, seed):
+            self.rng = np.random.default_rng(seed)
+
+        def set_inputs(self, names, values):
+            pass
+
+        def get_outputs(self, names):
+            return self.rng.normal(size=len(names))
+
+        def do_step(self, t, h):
+            pass
+
+    names = vehicle_slaves(vehicles) + ["pavement"]
+    slaves = {name: Reading(k) for k, name in enumerate(names)}
+    joined = RecordingObserver(8, vehicles=vehicles)
+    by_name = RecordingObserver(8, vehicles=vehicles)
+    alg = GaussSeidelAlgorithm(slaves, convoy_connections(vehicles), TICK,
+                               order=["pavement"] + names[:-1], observed=joined.outputs)
+    alg.initialize()
+    for n in range(6):
+        if n:
+            alg.do_step(n - 1)
+        latest = alg.latest
+        assert list(latest) != names or n == 0           # GS fills it pavement first
+        joined.observe(n * TICK, latest)
+        by_name.observe(n * TICK, {name: dict(v) for name, v in latest.items()})
+    assert joined.rows().tobytes() == by_name.rows().tobytes()
+    assert len(joined.rows()) == 6

@@ -68,6 +68,15 @@ class OutputValues(Mapping):
         return len(self.names)
 
 
+class ReadValues(dict):
+    """{slave: OutputValues} of one communication point, with ``joined``:
+    every slave's values joined in slave order, as ``layout`` ({slave:
+    names read}) lists them, for an observer that gathers its columns with
+    one index."""
+
+    __slots__ = ("joined", "layout")
+
+
 @dataclass(frozen=True)
 class StepReport:
     converged: bool = True
@@ -162,9 +171,10 @@ class Algorithm:
     A step works on the *joined* vector: every slave's exchanged outputs
     in slave order (``joined``), the extrapolation's unit; each target's
     inputs are one index into it (``input_index``). What a step publishes,
-    ``latest``, ``exchanged`` and ``applied``, are new dicts of new arrays
-    at every step, never written to afterwards: a communication point
-    (master.cosim.adaptive.Point) and a saved state hold them as they are.
+    ``latest`` (a ReadValues), ``exchanged`` and ``applied``, are new dicts
+    of new arrays at every step, never written to afterwards: a
+    communication point (master.cosim.adaptive.Point) and a saved state
+    hold them as they are.
     """
 
     name = "base"
@@ -208,17 +218,27 @@ class Algorithm:
             self.input_index[target] = np.array(
                 [self._parts[c.source].start + self.outputs_of[c.source].index(c.output)
                  for c in grouped], dtype=np.intp)
-        #: {slave with inputs: (slave, input names, input index)}
-        self._targets = {name: (self.slaves[name], self.input_names[name], index)
-                         for name, index in self.input_index.items() if len(index)}
+        #: (name, slave, input names, input index) of each slave with inputs
+        self._targets = tuple((name, self.slaves[name], self.input_names[name], index)
+                              for name, index in self.input_index.items() if len(index))
+        #: {slave: its entry of _targets, or none}, for one slave at a time
+        self._target_of = {name: tuple(t for t in self._targets if t[0] == name)
+                           for name in self.slaves}
         # what is read after each step: the exchanged outputs, then what an
         # observer asked for (one get call per slave and step)
         self.read_of = {name: tuple(outs) for name, outs in self.outputs_of.items()}
         for name, outs in (observed or {}).items():
             self.read_of[name] += tuple(o for o in outs if o not in self.read_of[name])
-        self._read_index = {name: {o: i for i, o in enumerate(outs)}
-                            for name, outs in self.read_of.items()}
-        self._exchanged_count = {name: len(outs) for name, outs in self.outputs_of.items()}
+        #: {slave: (slave, names read, {name: place}, exchanged count)}
+        self._reading = {name: (self.slaves[name], outs, {o: i for i, o in enumerate(outs)},
+                                len(self.outputs_of[name]))
+                         for name, outs in self.read_of.items()}
+        #: the joined vector's places in the joined read (ReadValues.joined)
+        self._exchanged_in_read, start = [], 0
+        for name, outs in self.read_of.items():
+            self._exchanged_in_read += range(start, start + len(self.outputs_of[name]))
+            start += len(outs)
+        self._exchanged_in_read = np.array(self._exchanged_in_read, dtype=np.intp)
         #: one history of the joined vector: one extrapolation a step for all
         self.extrapolator = Extrapolator(extrapolation)
         #: {slave: OutputValues} of everything read at the last step
@@ -236,30 +256,34 @@ class Algorithm:
     def _read(self, name):
         """Read slave ``name``: (OutputValues of all it read, its exchanged
         outputs)."""
-        names = self.read_of[name]
-        values = np.asarray(self.slaves[name].get_outputs(names), dtype=float)
+        slave, names, index, count = self._reading[name]
+        values = np.asarray(slave.get_outputs(names), dtype=float)
         if not all_finite(values):
             bad = names[int(np.flatnonzero(~np.isfinite(values))[0])]
             raise SimulationError(f"{name}: output {bad} is not finite", None)
-        return (OutputValues(names, values, self._read_index[name]),
-                values[:self._exchanged_count[name]])
+        return OutputValues(names, values, index), values[:count]
 
     def _read_all(self):
-        """Read every slave: new ``latest`` and ``exchanged`` (class
-        docstring); returns the joined vector read."""
-        latest, exchanged, parts = {}, {}, []
+        """Read every slave and publish it (_published); returns the joined
+        vector read (a new array)."""
+        latest, exchanged = ReadValues(), {}
         for name in self.slaves:
             latest[name], exchanged[name] = self._read(name)
-            parts.append(exchanged[name])
-        self.latest, self.exchanged = latest, exchanged
-        return np.concatenate(parts)
+        return self._published(latest, exchanged)[self._exchanged_in_read]
 
-    def _apply(self, name, joined, applied):
-        """Set the inputs of slave ``name``, if it has any, from the joined
-        vector ``joined``, and note them in ``applied`` (a new array)."""
-        target = self._targets.get(name)
-        if target is not None:
-            slave, names, index = target
+    def _published(self, latest, exchanged):
+        """Make ``latest`` (a ReadValues of every slave's OutputValues) and
+        ``exchanged`` the last step's (class docstring); returns the joined
+        read."""
+        latest.joined = np.concatenate([latest[name].values for name in self.slaves])
+        latest.layout = self.read_of
+        self.latest, self.exchanged = latest, exchanged
+        return latest.joined
+
+    def _apply(self, joined, applied, targets):
+        """Set the inputs of ``targets`` (entries of ``_targets``) from the
+        joined vector ``joined``, each noted in ``applied`` (a new array)."""
+        for name, slave, names, index in targets:
             inputs = applied[name] = joined[index]
             slave.set_inputs(names, inputs)
 
@@ -281,7 +305,7 @@ class Algorithm:
         joined = self._read_all()
         self.extrapolator.push(joined, 0)
         # the start is consistent: each input holds the output it is connected to
-        self.applied = {name: joined[index] for name, (_, _, index) in self._targets.items()}
+        self.applied = {name: joined[index] for name, _, _, index in self._targets}
         self._update_scale()
 
     def _update_scale(self):
@@ -312,15 +336,15 @@ class Algorithm:
 
     def get_state(self):
         """The master's own state (extrapolation history, last values read and
-        set, scales): with the slaves' states, what a rollback restores."""
-        return (self.extrapolator.get_state(),
-                dict(self.latest), dict(self.exchanged), dict(self.applied),
+        set, scales): with the slaves' states, what a rollback restores.
+        ``latest``, ``exchanged`` and ``applied`` are held as they are
+        (never written to, class docstring)."""
+        return (self.extrapolator.get_state(), self.latest, self.exchanged, self.applied,
                 {name: s.copy() for name, s in self.scale.items()})
 
     def set_state(self, state):
-        extrapolator, latest, exchanged, applied, scale = state
+        extrapolator, self.latest, self.exchanged, self.applied, scale = state
         self.extrapolator.set_state(extrapolator)
-        self.latest, self.exchanged, self.applied = dict(latest), dict(exchanged), dict(applied)
         self.scale = {name: s.copy() for name, s in scale.items()}
 
     def _explicit_step(self, t, h, at):
@@ -335,10 +359,8 @@ class Algorithm:
         try:
             guess = self.extrapolator.predict(at)
             for iteration in range(1, max_iterations + 1):
-                applied = {}
-                for name in self.slaves:
-                    self._apply(name, guess, applied)
-                self.applied = applied
+                self.applied = applied = {}
+                self._apply(guess, applied, self._targets)
                 for slave in self.slaves.values():
                     slave.do_step(t, h)
                 joined = self._read_all()
@@ -370,10 +392,8 @@ class JacobiAlgorithm(Algorithm):
     name = "jacobi"
 
     def _explicit_step(self, t, h, at):
-        predicted, applied = self.extrapolator.predict(at), {}
-        for name in self.slaves:
-            self._apply(name, predicted, applied)
-        self.applied = applied
+        self.applied = applied = {}
+        self._apply(self.extrapolator.predict(at), applied, self._targets)
         for slave in self.slaves.values():
             slave.do_step(t, h)
         self._finish(at, self._read_all())
@@ -396,13 +416,14 @@ class GaussSeidelAlgorithm(Algorithm):
     def _explicit_step(self, t, h, at):
         # the prediction (a new array), each slave's part overwritten with
         # what it read once stepped: at the end, the joined vector read
-        values, latest, exchanged, applied = self.extrapolator.predict(at), {}, {}, {}
+        values, latest, exchanged, applied = self.extrapolator.predict(at), ReadValues(), {}, {}
         for name in self.order:
-            self._apply(name, values, applied)
+            self._apply(values, applied, self._target_of[name])
             self.slaves[name].do_step(t, h)
             latest[name], exchanged[name] = self._read(name)
             values[self._parts[name]] = exchanged[name]
-        self.latest, self.exchanged, self.applied = latest, exchanged, applied
+        self._published(latest, exchanged)
+        self.applied = applied
         self._finish(at, values)
         return EXPLICIT_STEP
 

@@ -38,9 +38,9 @@ class RecordingObserver:
 
     ``outputs`` ({slave: [output, ...]}) is what it needs; the algorithm reads
     those together with the exchanged outputs, in one call per slave and
-    step, and hands them over as {slave: {output: value}} (a mapping per
-    slave; master.cosim.algorithms.OutputValues, whose arrays are gathered here
-    without a lookup per column).
+    step, and hands them over as {slave: {output: value}}: a
+    master.cosim.algorithms.ReadValues, whose joined values give a row
+    with one index, or any mapping of mappings (looked up column by column).
     """
 
     def __init__(self, capacity, sink=None, progress=None, vehicles=1):
@@ -52,20 +52,19 @@ class RecordingObserver:
         self._layout = self._gather = None
 
     def observe(self, t, values):
-        read = [values[src] for src in self.outputs]
-        layout = [getattr(v, "names", None) for v in read]
-        if None in layout:
+        joined = getattr(values, "joined", None)
+        if joined is None:
             self.recorder.append_row([t] + [values[src][name] for src, name in self.sources])
             return
-        if layout != self._layout:
-            self._layout, self._gather = layout, self._gather_index(layout)
-        self.recorder.append_at(t, np.concatenate([v.values for v in read])[self._gather])
+        if values.layout is not self._layout:
+            self._layout, self._gather = values.layout, self._gather_index(values.layout)
+        self.recorder.append_at(t, joined[self._gather])
 
     def _gather_index(self, layout):
-        """Positions of the columns after time in the slaves' read arrays
-        joined in order."""
+        """Positions of the columns after time in the joined values read
+        (``layout``: {slave: names read}, in the order joined)."""
         offset, position = 0, {}
-        for src, names in zip(self.outputs, layout):
+        for src, names in layout.items():
             position.update({(src, n): offset + i for i, n in enumerate(names)})
             offset += len(names)
         return np.array([position[source] for source in self.sources], dtype=np.intp)
