@@ -201,3 +201,19 @@ def test_what_a_step_published_and_a_saved_state_are_never_written_to_later(cls,
         assert as_bytes(*dicts) == saved
     for state, history in states:
         assert [h.tobytes() for h in state[0][0]] == history
+
+
+@pytest.mark.parametrize("cls", [JacobiAlgorithm, GaussSeidelAlgorithm])
+@pytest.mark.parametrize("bad", [("A",), ("B",), ("A", "B")])
+def test_a_non_finite_output_read_fails_the_step_naming_it(cls, bad):
+    """Jacobi checks what it read from every slave at once, Gauss-Seidel
+    each slave before the next is given its outputs: either way the error
+    names the first non-finite output in slave order."""
+    slaves, conns = system()
+    alg = cls(slaves, conns, 0.05)
+    alg.initialize()
+    for name in bad:
+        slaves[name].x = float("nan")
+    slaves["A"].do_step = slaves["B"].do_step = lambda t, h: None
+    with pytest.raises(SimulationError, match=rf"^{bad[0]}: output x is not finite"):
+        alg.do_step(0)
