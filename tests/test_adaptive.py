@@ -782,7 +782,7 @@ def test_the_recording_observer_gathers_an_algorithms_read_as_column_by_column(v
     """RecordingObserver takes a row from the joined values an algorithm
     read (ReadValues.joined, one index) and from any mapping of mappings
     by name: the same rows, byte by byte, over Gauss-Seidel stepping the
-    pavement first (reading in another order than the slaves')."""
+    pavement first (a ReadValues filled in another order than the slaves')."""
     from master.cosim.observers import RecordingObserver
     from master.coupling import convoy_connections, vehicle_slaves
 
@@ -811,6 +811,7 @@ def test_the_recording_observer_gathers_an_algorithms_read_as_column_by_column(v
         if n:
             alg.do_step(n - 1)
         latest = alg.latest
+        assert list(latest) != names or n == 0           # GS fills it pavement first
         joined.observe(n * TICK, latest)
         by_name.observe(n * TICK, {name: dict(v) for name, v in latest.items()})
     assert joined.rows().tobytes() == by_name.rows().tobytes()

@@ -68,27 +68,13 @@ class OutputValues(Mapping):
         return len(self.names)
 
 
-class ReadValues(Mapping):
-    """{slave: OutputValues} of what an algorithm read at one communication
-    point, each made when looked up, and ``joined``: every slave's values
-    joined in slave order, as ``layout`` ({slave: names read}) lists them,
-    for an observer that gathers its columns with one index."""
+class ReadValues(dict):
+    """{slave: OutputValues} of one communication point, with ``joined``:
+    every slave's values joined in slave order, as ``layout`` ({slave:
+    names read}) lists them, for an observer that gathers its columns with
+    one index."""
 
-    __slots__ = ("joined", "layout", "_values", "_index")
-
-    def __init__(self, layout, index, values):
-        """``index``: {slave: {name: place}}; ``values``: {slave: array read}."""
-        self.layout, self._index, self._values = layout, index, values
-        self.joined = np.concatenate([values[name] for name in layout])
-
-    def __getitem__(self, name):
-        return OutputValues(self.layout[name], self._values[name], self._index[name])
-
-    def __iter__(self):
-        return iter(self.layout)
-
-    def __len__(self):
-        return len(self.layout)
+    __slots__ = ("joined", "layout")
 
 
 @dataclass(frozen=True)
@@ -243,10 +229,9 @@ class Algorithm:
         self.read_of = {name: tuple(outs) for name, outs in self.outputs_of.items()}
         for name, outs in (observed or {}).items():
             self.read_of[name] += tuple(o for o in outs if o not in self.read_of[name])
-        self._read_index = {name: {o: i for i, o in enumerate(outs)}
-                            for name, outs in self.read_of.items()}
-        #: {slave: (slave, names read, exchanged count)}
-        self._reading = {name: (self.slaves[name], outs, len(self.outputs_of[name]))
+        #: {slave: (slave, names read, {name: place}, exchanged count)}
+        self._reading = {name: (self.slaves[name], outs, {o: i for i, o in enumerate(outs)},
+                                len(self.outputs_of[name]))
                          for name, outs in self.read_of.items()}
         #: the joined vector's places in the joined read (ReadValues.joined)
         self._exchanged_in_read, start = [], 0
@@ -256,7 +241,7 @@ class Algorithm:
         self._exchanged_in_read = np.array(self._exchanged_in_read, dtype=np.intp)
         #: one history of the joined vector: one extrapolation a step for all
         self.extrapolator = Extrapolator(extrapolation)
-        #: {slave: OutputValues} of everything read at the last step (a ReadValues)
+        #: {slave: OutputValues} of everything read at the last step
         self.latest = {}
         #: {slave: array of the exchanged outputs (outputs_of order)} at the last step
         self.exchanged = {}
@@ -269,39 +254,30 @@ class Algorithm:
         return n * self.step
 
     def _read(self, name):
-        """The values read from slave ``name`` (read_of order), not yet
-        checked (_checked)."""
-        slave, names, _ = self._reading[name]
-        return np.asarray(slave.get_outputs(names), dtype=float)
-
-    def _checked(self, values, joined):
-        """``joined``, the arrays of ``values`` ({slave: array read}) joined,
-        unless it holds a NaN or inf: then SimulationError naming the first
-        such output (slave order)."""
-        if not all_finite(joined):
-            for name in self.slaves:
-                if name in values and not all_finite(values[name]):
-                    bad = int(np.flatnonzero(~np.isfinite(values[name]))[0])
-                    raise SimulationError(f"{name}: output {self.read_of[name][bad]} is not "
-                                          "finite", None)
-        return joined
+        """Read slave ``name``: (OutputValues of all it read, its exchanged
+        outputs)."""
+        slave, names, index, count = self._reading[name]
+        values = np.asarray(slave.get_outputs(names), dtype=float)
+        if not all_finite(values):
+            bad = names[int(np.flatnonzero(~np.isfinite(values))[0])]
+            raise SimulationError(f"{name}: output {bad} is not finite", None)
+        return OutputValues(names, values, index), values[:count]
 
     def _read_all(self):
         """Read every slave and publish it (_published); returns the joined
         vector read (a new array)."""
-        values = {name: self._read(name) for name in self.slaves}
-        return self._published(values)[self._exchanged_in_read]
+        latest, exchanged = ReadValues(), {}
+        for name in self.slaves:
+            latest[name], exchanged[name] = self._read(name)
+        return self._published(latest, exchanged)[self._exchanged_in_read]
 
-    def _published(self, values, checked=False):
-        """Make what was read, ``values`` ({slave: array}), the last step's
-        ``latest`` and ``exchanged`` (class docstring), checked unless
-        ``checked`` says it was; returns the joined read."""
-        latest = ReadValues(self.read_of, self._read_index, values)
-        if not checked:
-            self._checked(values, latest.joined)
-        self.latest = latest
-        self.exchanged = {name: values[name][:count] for name, (_, _, count)
-                          in self._reading.items()}
+    def _published(self, latest, exchanged):
+        """Make ``latest`` (a ReadValues of every slave's OutputValues) and
+        ``exchanged`` the last step's (class docstring); returns the joined
+        read."""
+        latest.joined = np.concatenate([latest[name].values for name in self.slaves])
+        latest.layout = self.read_of
+        self.latest, self.exchanged = latest, exchanged
         return latest.joined
 
     def _apply(self, joined, applied, targets):
@@ -440,15 +416,13 @@ class GaussSeidelAlgorithm(Algorithm):
     def _explicit_step(self, t, h, at):
         # the prediction (a new array), each slave's part overwritten with
         # what it read once stepped: at the end, the joined vector read
-        values, read, applied = self.extrapolator.predict(at), {}, {}
+        values, latest, exchanged, applied = self.extrapolator.predict(at), ReadValues(), {}, {}
         for name in self.order:
             self._apply(values, applied, self._target_of[name])
             self.slaves[name].do_step(t, h)
-            read[name] = self._read(name)
-            # checked before the next slave is given these outputs
-            self._checked({name: read[name]}, read[name])
-            values[self._parts[name]] = read[name][:len(self.outputs_of[name])]
-        self._published(read, checked=True)
+            latest[name], exchanged[name] = self._read(name)
+            values[self._parts[name]] = exchanged[name]
+        self._published(latest, exchanged)
         self.applied = applied
         self._finish(at, values)
         return EXPLICIT_STEP
