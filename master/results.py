@@ -70,6 +70,9 @@ class Recorder:
         self.progress = progress
         #: the same memory as a (capacity, columns) float table
         self._table = self.data.view(float).reshape(capacity, len(self.data.dtype.names))
+        # its time column and the columns after it: a row is two assignments
+        # without a row view made each time (append_at)
+        self._times, self._after_time = self._table[:, 0], self._table[:, 1:]
         self.count = 0
         self.sink = sink
         self._drained = 0
@@ -88,9 +91,8 @@ class Recorder:
     def append_at(self, t, values):
         """Append the row of time ``t`` (s) and ``values``, the columns after
         time (a float array in COLUMNS order)."""
-        row = self._table[self.count]
-        row[0] = t
-        row[1:] = values
+        self._times[self.count] = t
+        self._after_time[self.count] = values
         self._appended(t)
 
     def _appended(self, t):
