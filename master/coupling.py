@@ -250,7 +250,7 @@ def _compiled_newton():
         if not vehicle_kernels.available():
             _COMPILED_NEWTON.append(yielding_tire_newton)
             return yielding_tire_newton
-        numba = vehicle_kernels.numba
+        numba = vehicle_kernels.numba_module()
         own = (_neumann_terms, _neumann_solve, yielding_tire_newton)
         vehicle_kernels.register(own)
         fingerprint = code_fingerprint(vehicle_kernels.LAWS + own)

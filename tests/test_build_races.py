@@ -146,3 +146,63 @@ def test_the_default_fmu_folder_does_not_depend_on_the_working_directory(tmp_pat
     seen = {subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                            cwd=cwd, check=True).stdout.strip() for cwd in (ROOT, tmp_path)}
     assert seen == {str(ROOT / "build" / "fmus")}
+
+
+def _without_pythonfmu_binary(source, path, name):
+    """``source`` copied to ``path`` without binaries/linux64/<name>.pythonfmu.so."""
+    with zipfile.ZipFile(source) as src, zipfile.ZipFile(path, "w") as dst:
+        for item in src.infolist():
+            if item.filename != f"binaries/linux64/{name}{build.PYTHONFMU_BINARY}":
+                dst.writestr(item, src.read(item))
+
+
+def test_an_fmu_without_pythonfmus_binary_is_rebuilt(fmu_dir, tmp_path):
+    """Found when a convoy's FMUs were rebuilt in a process that had run
+    FMUs: they had the loader and no pythonfmu binary, passed the checks and
+    failed to instantiate. Such an FMU is now named and replaced."""
+    for name in build.FMUS:
+        path = tmp_path / f"{name}.fmu"
+        _without_pythonfmu_binary(fmu_dir / f"{name}.fmu", path, name)
+        os.utime(path, (FUTURE, FUTURE))
+        assert "lacks pythonfmu's binary" in build.fmu_problem(path, name)
+    build.ensure_fmus(tmp_path)
+    _assert_our_fmus(tmp_path)
+
+
+def test_a_build_after_fmus_ran_uses_the_installed_pythonfmu(fmu_dir, tmp_path):
+    """The cause: an FMU run in this process carries pythonfmu's Python files
+    and imports them as pythonfmu (its folder deleted afterwards), and a
+    build through that copy found no binaries. master.export.build imports
+    the installed pythonfmu first, so an FMU run after that import shares
+    it and a later build is whole; a process that ran an FMU before
+    importing it gets a VrcosimError naming the copy, not a broken FMU."""
+    script = f"""
+import sys
+from fmpy import simulate_fmu
+first = sys.argv[1] == "fmu-first"
+if not first:
+    from master.export import build
+simulate_fmu({str(fmu_dir / "Vehicle.fmu")!r}, stop_time=0.01)
+import pythonfmu
+print("pythonfmu", pythonfmu.__file__)
+from master.export import build
+from vrcommon.errors import VrcosimError
+try:
+    build.build_fmu("Vehicle", sys.argv[2])
+    print("built", build.fmu_problem(sys.argv[2] + "/Vehicle.fmu", "Vehicle"))
+except VrcosimError as exc:
+    print("refused", exc)
+"""
+    for order in ("build-first", "fmu-first"):
+        out = tmp_path / order
+        run = subprocess.run([sys.executable, "-c", script, order, str(out)], cwd=ROOT,
+                             capture_output=True, text=True, timeout=HANG_TIMEOUT_S)
+        assert run.returncode == 0, run.stderr
+        lines = run.stdout.strip().splitlines()
+        if order == "build-first":
+            assert "resources" not in Path(lines[0].split()[1]).parts
+            assert lines[-1] == "built None"
+        else:
+            assert "resources" in Path(lines[0].split()[1]).parts
+            assert lines[-1].startswith("refused pythonfmu in this process is imported from ")
+            assert "an FMU's copy" in lines[-1] and not (out / "Vehicle.fmu").exists()

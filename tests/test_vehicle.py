@@ -144,7 +144,7 @@ def test_compiled_roll_is_the_python_loop_bit_for_bit():
     weights) and from a later one; nonlinear springs, an asymmetric damper
     and a non-default damper exponent, so every law is exercised."""
     from vehicle_fmu import kernels
-    assert kernels.available(), (f"numba does not import ({kernels._IMPORT_ERROR}); it is a "
+    assert kernels.available(), (f"numba does not import ({kernels.import_error()}); it is a "
                                  "declared dependency")
     params = VehicleParams(beta2=30.0, beta4=0.4, damper_exponent=1.4, beta1=0.05)
     rng = np.random.default_rng(3)

@@ -5,6 +5,8 @@
 """
 from .params import VehicleParams
 from .model import Vehicle, tire_force, suspension_spring_force, damper_force
+# imported with the package (numba only when first used): see vrcommon/__init__.py
+from . import kernels  # noqa: F401
 
 __all__ = ["VehicleParams", "Vehicle", "tire_force", "suspension_spring_force",
            "damper_force"]

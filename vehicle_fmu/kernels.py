@@ -21,7 +21,17 @@ from vrcommon.compiled import code_fingerprint, import_numba
 from vrcommon import integrators
 from . import model
 
-numba, _IMPORT_ERROR = import_numba()
+#: numba and the error its import raised, once asked for (:func:`available`):
+#: the package imports this module, an FMU of it need not import numba
+_NUMBA = []
+
+
+def numba_module():
+    """numba, or None when it does not import (imported at the first call)."""
+    if not _NUMBA:
+        _NUMBA.extend(import_numba())
+    return _NUMBA[0]
+
 
 #: the Python functions the compiled code runs: their code is in the cache key
 LAWS = (model.tire_force, model.tire_stiffness, model.suspension_spring_force, model.damper_force,
@@ -31,7 +41,13 @@ LAWS = (model.tire_force, model.tire_stiffness, model.suspension_spring_force, m
 
 def available():
     """True when numba imports (else :func:`roll` is not used)."""
-    return numba is not None
+    return numba_module() is not None
+
+
+def import_error():
+    """Why numba did not import (None when it did)."""
+    numba_module()
+    return _NUMBA[1]
 
 
 _LOOP = []
@@ -44,14 +60,14 @@ def register(functions=()):
     are. Each once."""
     for law in LAWS + tuple(functions):
         if law not in _REGISTERED:
-            numba.extending.register_jitable(law)
+            numba_module().extending.register_jitable(law)
             _REGISTERED.add(law)
 
 
 def _build(fingerprint):
     register()
 
-    @numba.njit(cache=True)
+    @numba_module().njit(cache=True)
     def rigid_road_loop(z, v, a, a_prev, first, surface, rate, dt, psi, phi, mass, corner_map,
                         ksl, csl, kt, ct, beta1, beta2, beta3, beta4, exponent):
         """Zhai steps of ``dt`` (s) over the rows of surface, rate (steps, 4)
@@ -82,7 +98,7 @@ def acceleration():
         register()
         fingerprint = code_fingerprint(LAWS)
 
-        @numba.njit(cache=True)
+        @numba_module().njit(cache=True)
         def compiled_acceleration(z, v, dynamic_tire_force, mass, corner_map, ksl, csl, beta2,
                                   beta3, beta4, exponent):
             _key = len(fingerprint)    # noqa: F841

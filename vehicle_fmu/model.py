@@ -113,7 +113,7 @@ class Vehicle:
         self.params = params if params is not None else VehicleParams()
         self._compiled_acceleration = None
         if compiled:
-            from . import kernels
+            from . import kernels      # imported with the package already
             if kernels.available():
                 self._compiled_acceleration = kernels.acceleration()
         p = self.params

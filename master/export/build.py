@@ -29,6 +29,10 @@ import xml.etree.ElementTree as ElementTree
 import zipfile
 from pathlib import Path
 
+# pythonfmu from the installed package, before any FMU of this process can
+# import the copy of it that travels in the FMU's resources (_installed_builder)
+import pythonfmu.builder  # noqa: F401
+
 from vrcommon.errors import ConfigError, VrcosimError
 
 log = logging.getLogger(__name__)
@@ -198,7 +202,7 @@ def _install_loader(fmu, name, loader, record, resources=()):
         for item in src.infolist():
             data = src.read(item)
             if item.filename == binary:
-                item.filename = binary.replace(".so", ".pythonfmu.so")
+                item.filename = binary.replace(".so", PYTHONFMU_BINARY)
             item.compress_type = zipfile.ZIP_DEFLATED   # pythonfmu stores them uncompressed
             dst.writestr(item, data)        # its entry as it was: permissions, date
         info = zipfile.ZipInfo(binary, date_time=time.localtime()[:6])
@@ -221,7 +225,7 @@ def build_fmu(name, out_dir=DEFAULT_DIR, resources=(), tires=DEFAULT_TIRES):
     The archive is made in a private temporary file and renamed into place,
     so a reader never sees a half-written FMU."""
     from fmpy.validation import validate_fmu
-    from pythonfmu.builder import FmuBuilder
+    FmuBuilder = _installed_builder()
 
     script, package = FMUS[name]
     out_dir = Path(out_dir)
@@ -318,7 +322,29 @@ def fmu_problem(path, name):
     for needed in (f"binaries/linux64/{name}.so", f"resources/{ENVIRONMENT_FILE}"):
         if needed not in names:
             return f"it lacks {needed} (not built by vrcosim build)"
+    if f"binaries/linux64/{name}{PYTHONFMU_BINARY}" not in names:
+        return f"it lacks pythonfmu's binary binaries/linux64/{name}{PYTHONFMU_BINARY}"
     return None
+
+
+#: the name pythonfmu's binary takes beside the loader (binaries/linux64/<name>.so)
+PYTHONFMU_BINARY = ".pythonfmu.so"
+
+
+def _installed_builder():
+    """pythonfmu's FmuBuilder from the installed package. An FMU that this
+    process ran carries pythonfmu's Python files in its resources and may
+    have imported them as ``pythonfmu`` (its folder deleted since): a build
+    through that copy finds none of pythonfmu's binaries and makes an FMU
+    without them. Such a copy is refused, naming it."""
+    import pythonfmu
+    from pythonfmu.builder import FmuBuilder
+    binaries = Path(pythonfmu.__file__).parent / "resources" / "binaries"
+    if not binaries.is_dir():
+        raise VrcosimError(f"pythonfmu in this process is imported from {pythonfmu.__file__}, "
+                           "an FMU's copy without pythonfmu's binaries (an FMU ran before "
+                           "the build): build in a fresh process (vrcosim build)")
+    return FmuBuilder
 
 
 def _needs_build(path, name):
