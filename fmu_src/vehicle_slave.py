@@ -71,10 +71,20 @@ class StartParams:
                 np.array([getattr(self, f"start_v{n}") for n, _, _ in COORDINATES]))
 
 
+@dataclass(frozen=True)
+class KernelParams:
+    """How the vehicle FMU computes."""
+    fast_kernel: bool = spec(False, "", "the accelerations (eq. 7) compiled by numba, bit for "
+                             "bit the numpy form and some 30 us a sub-step less; the first "
+                             "instance in a process loads them from numba's cache, or compiles "
+                             "them (a few seconds, in a fresh host process whose FMU folder is "
+                             "new); without numba the numpy form", kind=bool)
+
+
 class Vehicle(Fmi2Slave):
     """The vehicle FMU; see the module docstring."""
 
-    parameter_classes = (VehicleParams, StartParams)
+    parameter_classes = (VehicleParams, StartParams, KernelParams)
     inputs = (
         Signal("zc", "m", "road surface elevation under tire {i} ({tire}), up positive, "
                "roughness and pavement deflection included"),
@@ -93,9 +103,9 @@ class Vehicle(Fmi2Slave):
     feedthrough = {ft: (zc, vzc) for ft, zc, vzc in
                    zip(tire_names("Ft"), tire_names("zc"), tire_names("vzc"))}
 
-    def make_model(self, params, initial):
+    def make_model(self, params, initial, kernel):
         self.initial = initial
-        model = VehicleModel(params)
+        model = VehicleModel(params, compiled=kernel.fast_kernel)
         check_stable_step(model, self.step_size, "step")
         return model
 

@@ -257,12 +257,15 @@ def test_diverging_model_fails_the_step(instance):
 
 
 # -- step semantics against the plain models ---------------------------------------------
-def test_vehicle_step_is_the_models_substeps(instance):
+@pytest.mark.parametrize("fast_kernel", [False, True])
+def test_vehicle_step_is_the_models_substeps(instance, fast_kernel):
     """doStep(t, 2 step) = two model sub-steps with the inputs interpolated to
-    the sub-step ends; outputs also right before any doStep."""
+    the sub-step ends; outputs also right before any doStep. With
+    fast_kernel (the accelerations compiled) bit for bit the same."""
     params = VehicleParams()
     model = VehicleModel(params)
-    inst = instance("vehicle").start(inputs={"zc": [0.001, 0.002, 0.0, -0.001],
+    inst = instance("vehicle").start(parameters={"fast_kernel": fast_kernel},
+                                     inputs={"zc": [0.001, 0.002, 0.0, -0.001],
                                              "vzc": [0.01, 0.0, 0.0, 0.0]})
     zc0, vzc0 = np.array([0.001, 0.002, 0.0, -0.001]), np.array([0.01, 0.0, 0.0, 0.0])
     force = model.output_forces(model.start(zc0, vzc0))

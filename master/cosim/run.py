@@ -190,6 +190,10 @@ def open_slaves(config, paths, values=None):
         slaves["pavement"] = FMUSlave(pavement_path, "pavement")
         stop = config.simulation.duration
         for name, values_of_vehicle in zip(names, vehicle_values):
+            if "fast_kernel" in slaves[name].variables:
+                # this process's numba cache serves it (not an export's
+                # setting: a host's fresh process would compile)
+                values_of_vehicle = dict(values_of_vehicle, fast_kernel=True)
             slaves[name].enter_initialization(values_of_vehicle, stop_time=stop)
         slaves["pavement"].enter_initialization(pavement_values, stop_time=stop)
     except Exception:
