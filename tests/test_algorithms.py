@@ -217,3 +217,24 @@ def test_a_non_finite_output_read_fails_the_step_naming_it(cls, bad):
     slaves["A"].do_step = slaves["B"].do_step = lambda t, h: None
     with pytest.raises(SimulationError, match=rf"^{bad[0]}: output x is not finite"):
         alg.do_step(0)
+
+
+def test_a_constant_signal_is_extrapolated_exactly_over_unequal_steps():
+    """Found profiling an adaptive run: over unequal steps the Lagrange
+    weights sum to 1 only to round-off, so a constant track or speed came
+    back an ulp off in most steps (999 of 1600 values here before), and the
+    pavement recomputed its sines and the tail its keys at every sub-step.
+    A value the same at every point of the history is now predicted as it
+    is; a varying one is still the polynomial (against the closed form)."""
+    from master.cosim.algorithms import Extrapolator
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        extrapolator = Extrapolator(2)
+        constant = rng.uniform(1.0, 20.0, 8)
+        points = sorted(int(p) for p in rng.choice(40, 3, replace=False))
+        for at in points:
+            extrapolator.push(np.concatenate([constant, [2.0 * at * at]]), at)
+        at = points[-1] + int(rng.integers(1, 6))
+        predicted = extrapolator.predict(at)
+        assert predicted[:8].tobytes() == constant.tobytes()
+        assert predicted[8] == pytest.approx(2.0 * at * at, rel=1e-12)

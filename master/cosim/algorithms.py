@@ -137,8 +137,15 @@ class Extrapolator:
             weights = lagrange_weights(abscissae, at)
         estimate = weights[0] * history[0]
         estimate += weights[1] * history[1]
+        constant = history[0] == history[1]
         if order == 2:
             estimate += weights[2] * history[2]
+            constant &= history[1] == history[2]
+        # a value the same at every point (a track, a speed) is its own
+        # prediction: the weights of unequal steps sum to 1 only to round-off,
+        # and a track that moves by an ulp makes the pavement recompute its
+        # sines and the tail its keys at every sub-step
+        np.copyto(estimate, history[0], where=constant)
         return estimate
 
     def get_state(self):
