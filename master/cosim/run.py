@@ -68,6 +68,9 @@ def vehicle_parameters(config, params):
     its parameters, the internal step and its start state."""
     vehicle = dataclasses.asdict(params)
     vehicle["step"] = config.simulation.dt
+    # an export's value, the FMU's default: a host's fresh process would
+    # compile (open_slaves sets it for this process, whose cache serves it)
+    vehicle["fast_kernel"] = False
     if config.simulation.preroll > 0:
         z, v = preroll_vehicle(Vehicle(params), make_road(config.pavement),
                                config.simulation.preroll, config.simulation.dt)
