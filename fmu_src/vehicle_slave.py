@@ -5,8 +5,8 @@ Inputs zc1..zc4, vzc1..vzc4: road surface elevation under each tire (m, up,
 roughness and pavement deflection included) and its rate (m/s). Outputs:
 tire forces on the pavement Ft1..Ft4 (N, down), contact points xt, yt (m) and
 their x-speed vxt (m/s), body acceleration ab (m/s^2), coordinates zb, theta,
-phi, zt1..zt4. Parameters: every VehicleParams field, the start state below and
-``step``.
+phi, zt1..zt4. Parameters: every VehicleParams field, the start state below,
+``fast_kernel`` (the accelerations compiled, bit for bit the same) and ``step``.
 
 Step semantics: an input set before doStep(t, H) is its value at t + H. The
 step is taken in k = ceil(H/step) sub-steps h = H/k, the inputs interpolated
