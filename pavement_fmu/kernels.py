@@ -126,11 +126,6 @@ def resolve_threads(setting, modes):
     return max(1, min(int(setting), max_threads()))
 
 
-def laws_fingerprint():
-    """The cache key of the law functions' code (vrcommon.compiled)."""
-    return code_fingerprint(LAWS)
-
-
 #: rows computed before their share of the contact is added (the block's
 #: partial sums are read and written once per ROWS rows)
 ROWS = 4
@@ -413,7 +408,7 @@ def kernels(parallel, exponential):
     parallel, built once per process (each compiled on first use)."""
     key = (bool(parallel), bool(exponential))
     if key not in _KERNELS:
-        _KERNELS[key] = {what: _build_pass(laws_fingerprint(), *key, what)
+        _KERNELS[key] = {what: _build_pass(code_fingerprint(LAWS), *key, what)
                          for what in (PENDING, COMPLETED, ACCEPT)}
     return _KERNELS[key]
 

@@ -50,7 +50,6 @@ def import_error():
     return _NUMBA[1]
 
 
-_LOOP = []
 _REGISTERED = set()
 
 
@@ -64,36 +63,14 @@ def register(functions=()):
             _REGISTERED.add(law)
 
 
-def _build(fingerprint):
-    register()
-
-    @numba_module().njit(cache=True)
-    def rigid_road_loop(z, v, a, a_prev, first, surface, rate, dt, psi, phi, mass, corner_map,
-                        ksl, csl, kt, ct, beta1, beta2, beta3, beta4, exponent):
-        """Zhai steps of ``dt`` (s) over the rows of surface, rate (steps, 4)
-        (m, m/s: the road under the tires at each step's end); ``first``: the
-        first of them is the integrator's first step. Returns z, v, a,
-        a_prev after the last."""
-        _key = len(fingerprint)    # noqa: F841
-        for k in range(surface.shape[0]):
-            weights = integrators.zhai_weights(dt, psi, phi, first and k == 0)
-            z, v = integrators.zhai_update(z, v, a, a_prev, dt, weights[0], weights[1],
-                                           weights[2], weights[3])
-            force = model.tire_force(surface[k] - z[3:], rate[k] - v[3:], kt, ct, beta1)
-            a_prev, a = a, model.accelerations(z, v, force, mass, corner_map, ksl, csl, beta2,
-                                               beta3, beta4, exponent)
-        return z, v, a, a_prev
-
-    return rigid_road_loop
-
-
 _ACCELERATION = []
 
 
 def acceleration():
     """model.accelerations (eq. 7 solved for Z'') compiled, bit for bit the
     numpy form: a few us a call against some 30 us of numpy calls on
-    7-vectors (Vehicle(compiled=True))."""
+    7-vectors (Vehicle(compiled=True)): f(z, v, dynamic_tire_force,
+    *Vehicle.suspension)."""
     if not _ACCELERATION:
         register()
         fingerprint = code_fingerprint(LAWS)
@@ -109,19 +86,47 @@ def acceleration():
     return _ACCELERATION[0]
 
 
+_LOOP = []
+
+
+def rigid_road_loop():
+    """The pre-roll's loop compiled: f(z, v, a, a_prev, first, surface,
+    rate, dt, psi, phi, kt, ct, beta1, *Vehicle.suspension) -> z, v, a,
+    a_prev (:func:`roll`)."""
+    if not _LOOP:
+        register()
+        fingerprint = code_fingerprint(LAWS)
+
+        @numba_module().njit(cache=True)
+        def compiled_loop(z, v, a, a_prev, first, surface, rate, dt, psi, phi, kt, ct, beta1,
+                          mass, corner_map, ksl, csl, beta2, beta3, beta4, exponent):
+            """Zhai steps of ``dt`` (s) over the rows of surface, rate (steps,
+            4) (m, m/s: the road under the tires at each step's end);
+            ``first``: the first of them is the integrator's first step."""
+            _key = len(fingerprint)    # noqa: F841
+            for k in range(surface.shape[0]):
+                weights = integrators.zhai_weights(dt, psi, phi, first and k == 0)
+                z, v = integrators.zhai_update(z, v, a, a_prev, dt, weights[0], weights[1],
+                                               weights[2], weights[3])
+                force = model.tire_force(surface[k] - z[3:], rate[k] - v[3:], kt, ct, beta1)
+                a_prev, a = a, model.accelerations(z, v, force, mass, corner_map, ksl, csl,
+                                                   beta2, beta3, beta4, exponent)
+            return z, v, a, a_prev
+
+        _LOOP.append(compiled_loop)
+    return _LOOP[0]
+
+
 def roll(vehicle, surface, rate, dt):
     """Advance ``vehicle`` (vehicle_fmu.Vehicle, started) by one Zhai step of
     ``dt`` (s) per row of ``surface`` and ``rate`` (steps, 4): the road's
     elevation under the tires (m, up) and its rate (m/s) at each step's end,
     as Vehicle.accept would take them. Its state is left as the Python loop
     of predict and accept leaves it."""
-    if not _LOOP:
-        _LOOP.append(_build(code_fingerprint(LAWS)))
-    state, p = vehicle.state, vehicle.params
-    z, v, a, a_prev = _LOOP[0](
+    state = vehicle.state
+    _, _, kt, ct, beta1, _ = vehicle.tire_law()
+    z, v, a, a_prev = rigid_road_loop()(
         state.z, state.v, state.a, state.a_prev, state.steps == 0, surface, rate, float(dt),
-        state.psi, state.phi, vehicle.mass, vehicle.corner_map, vehicle.ksl, vehicle.csl,
-        vehicle.kt, vehicle.ct, float(p.beta1), float(p.beta2), float(p.beta3), float(p.beta4),
-        float(p.damper_exponent))
+        state.psi, state.phi, kt, ct, beta1, *vehicle.suspension)
     state.z, state.v, state.a, state.a_prev = z, v, a, a_prev
     state.steps += len(surface)

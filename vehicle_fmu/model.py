@@ -132,10 +132,12 @@ class Vehicle:
         self.contact_dy = lever_roll
         self.static_wheel_load = self._static_wheel_loads()
         #: what :func:`accelerations` takes after z, v and the tire forces
-        self._suspension = (self.mass, self.corner_map, self.ksl, self.csl, float(p.beta2),
-                            float(p.beta3), float(p.beta4), float(p.damper_exponent))
+        self.suspension = (self.mass, self.corner_map, self.ksl, self.csl, float(p.beta2),
+                           float(p.beta3), float(p.beta4), float(p.damper_exponent))
+        #: the tire law's constants (tire_law)
+        self._tire_constants = (self.kt, self.ct, np.full(4, float(p.beta1)),
+                                self.static_wheel_load if p.static_loads else np.zeros(0))
         self.state = ZhaiState(np.zeros(N_DOF), np.zeros(N_DOF), np.zeros(N_DOF))
-        self._tire_law = None
 
     # -- kinematics and forces -------------------------------------------------
     def suspension_extension(self, z):
@@ -172,11 +174,7 @@ class Vehicle:
         that output_forces adds (an empty array when it adds none); shape
         (4,) each. What a compiled solve of the tire forces takes
         (master.coupling.yielding_tire_newton)."""
-        if self._tire_law is None:
-            p = self.params
-            static = self.static_wheel_load if p.static_loads else np.zeros(0)
-            self._tire_law = (self.kt, self.ct, np.full(4, float(p.beta1)), static)
-        return (self.state.z[3:], self.state.v[3:]) + self._tire_law
+        return (self.state.z[3:], self.state.v[3:]) + self._tire_constants
 
     def output_forces(self, dynamic_tire_force):
         """Tire force on the pavement as output: dynamic part, plus the static
@@ -195,8 +193,8 @@ class Vehicle:
         """Accelerations (m/s^2, rad/s^2), eq. (7) solved for Z''."""
         if self._compiled_acceleration is not None:
             return self._compiled_acceleration(z, v, np.asarray(dynamic_tire_force, dtype=float),
-                                               *self._suspension)
-        return accelerations(z, v, dynamic_tire_force, *self._suspension)
+                                               *self.suspension)
+        return accelerations(z, v, dynamic_tire_force, *self.suspension)
 
     def max_stable_step(self):
         """Largest Zhai step (s) for the linearised vehicle on a rigid road:
