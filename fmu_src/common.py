@@ -230,7 +230,9 @@ class ModelSlave(Fmi2Slave):
     feedthrough : {output name: input names it depends on directly}.
 
     Hooks: make_model(*params) -> model; start_model(u) -> result at t0;
-    substep(h, t, u) -> result at t + h; publish(t, result) writes outputs;
+    substep(h, t, u) -> result at t + h; advance(h, t, u): a sub-step whose
+    result is not published (all of a step's but its last; substep unless a
+    model can skip computing it); publish(t, result) writes outputs;
     check_inputs(u) may raise before the step touches the model;
     get_model_state() / set_model_state(state).
     """
@@ -628,7 +630,7 @@ class ModelSlave(Fmi2Slave):
         prev = self._prev
         for j in range(1, k):
             frac = j / k
-            self.substep(h, t_base + (n + j - 1) * h, (1.0 - frac) * prev + frac * new)
+            self.advance(h, t_base + (n + j - 1) * h, (1.0 - frac) * prev + frac * new)
         # the last sub-step ends at t + H, where the input is ``new``
         return self.substep(h, t_base + (n + k - 1) * h, new)
 
@@ -758,6 +760,9 @@ class ModelSlave(Fmi2Slave):
     # -- hooks ---------------------------------------------------------------------
     def check_inputs(self, u):
         pass
+
+    def advance(self, h, t, u):
+        self.substep(h, t, u)
 
     # -- modelDescription.xml ------------------------------------------------------------
     def to_xml(self, model_options=dict()):

@@ -143,7 +143,7 @@ class Pavement(Fmi2Slave):
     def check_inputs(self, u):
         # the plate is convex: end points on it keep every sub-step on it, and
         # the model's own check fails before the state is touched
-        self.model.mode_shapes(u[1], u[2])
+        self.model.check_positions(u[1], u[2])
 
     def substep(self, h, t, u):
         force, x, y, vx = u
@@ -152,6 +152,11 @@ class Pavement(Fmi2Slave):
         contact = self.model.contact(x, y, vx, force)
         self.model.accept(force, x, y)
         return contact
+
+    def advance(self, h, t, u):
+        # the surface of a sub-step before the step's last is not published:
+        # not computed (the tail's memory, its flexibility, the road)
+        self.model.advance(h, *u)
 
     def publish(self, t, contact):
         force, x, y, _ = self._last_inputs

@@ -118,9 +118,12 @@ class Vehicle(Fmi2Slave):
         return self.model.output_forces(force)
 
     def substep(self, h, t, u):
+        return self.model.output_forces(self.advance(h, t, u))
+
+    def advance(self, h, t, u):
         zc, vzc = u
         self.model.predict(h)
-        return self.model.output_forces(self.model.accept(zc, vzc))
+        return self.model.accept(zc, vzc)
 
     def publish(self, t, force):
         m = self.model

@@ -268,14 +268,7 @@ class Pavement:
         (cx, sx, rx), (cy, sy, ry) = self._shape_cache
         if cx == kx and cy == ky:
             return sx, sy
-        # a NaN position fails every comparison (plain floats: four of each is
-        # cheaper so than in numpy)
-        if not (all(0.0 <= v <= p.L for v in x.tolist())
-                and all(0.0 <= v <= p.B for v in y.tolist())):
-            off = (x < 0) | (x > p.L) | (y < 0) | (y > p.B) | ~np.isfinite(x) | ~np.isfinite(y)
-            i = int(np.flatnonzero(off)[0])
-            raise SimulationError(f"tire {i + 1} at (x, y) = ({x[i]:.6g}, {y[i]:.6g}) m is off "
-                                  f"the plate [0, {p.L:g}] x [0, {p.B:g}] m")
+        self.check_positions(x, y)
         if cx != kx:
             sx = rx = _mode_sines(x, np.pi / p.L, p.NM, kernel=self._sine_kernel)
             if self.patch_factors is not None:
@@ -286,6 +279,21 @@ class Pavement:
                 sy = ry * self.patch_factors[1]
         self._shape_cache = ((kx, sx, rx), (ky, sy, ry))
         return sx, sy
+
+    def check_positions(self, x, y):
+        """Raise SimulationError naming the first tire whose contact point
+        (x, y) (m) is off the plate or not finite."""
+        p = self.params
+        x = np.asarray(x, dtype=float)
+        y = np.asarray(y, dtype=float)
+        # a NaN position fails every comparison (plain floats: four of each is
+        # cheaper so than in numpy)
+        if not (all(0.0 <= v <= p.L for v in x.tolist())
+                and all(0.0 <= v <= p.B for v in y.tolist())):
+            off = (x < 0) | (x > p.L) | (y < 0) | (y > p.B) | ~np.isfinite(x) | ~np.isfinite(y)
+            i = int(np.flatnonzero(off)[0])
+            raise SimulationError(f"tire {i + 1} at (x, y) = ({x[i]:.6g}, {y[i]:.6g}) m is off "
+                                  f"the plate [0, {p.L:g}] x [0, {p.B:g}] m")
 
     def point_shapes(self, x, y):
         """sin(a_m x_i), shape (tires, NM), and sin(b_n y_i), shape (tires, NN),
@@ -469,6 +477,18 @@ class Pavement:
         self._modes.accept(force, x, y)
         if self.strain is not None:
             self.strain.record(self._modes.displacement(), x, y, force, self._dt)
+
+    def advance(self, dt, force, x, y, vx):
+        """One whole step of dt (s) whose surface is not read: ``predict(dt);
+        contact(x, y, vx, force); accept(force, x, y)`` without computing the
+        contact (the state after it is the same to the bit; the tail takes
+        the tracks y and speeds vx (m/s) as a contact would). Forces (N) and
+        positions (m) are those at the step's end. A co-simulation slave's
+        sub-steps before a communication point are such steps."""
+        self.predict(dt)
+        if self.tail is not None:
+            self.tail.follow(y, vx)
+        self.accept(force, x, y)
 
     def get_state(self, exact=False):
         """The plate's state: the modes' integrator state and X1, X2 as the

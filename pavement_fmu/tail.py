@@ -379,14 +379,21 @@ class StaticTail:
         if self._memory_key(track, speed) != self._fit_key:
             self._memory_fit = None
 
-    def memory(self, x, y, vx):
-        """w_memory (m), shape (tires,): the relaxation of the truncated modes.
-        The tracks y (m) and speeds vx (m/s) given here serve the next step too."""
+    def follow(self, y, vx):
+        """Take the tracks y (m) and speeds vx (m/s) for the next step (what
+        :meth:`memory` does besides its value: a step whose contact is not
+        read calls this alone)."""
         y, vx = np.asarray(y, dtype=float), np.asarray(vx, dtype=float)
         raw = y.tobytes() + vx.tobytes()
         if raw != self._raw_memory:
             self._raw_memory = raw
             self._use(y.copy(), vx.copy())
+        return y
+
+    def memory(self, x, y, vx):
+        """w_memory (m), shape (tires,): the relaxation of the truncated modes.
+        The tracks y (m) and speeds vx (m/s) given here serve the next step too."""
+        y = self.follow(y, vx)
         if not self.viscoelastic:
             return np.zeros(self.tires)
         nu, weight = self._memory_coefficients()

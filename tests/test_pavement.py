@@ -195,3 +195,60 @@ def test_load_off_the_plate_is_an_error():
     pav = Pavement(PavementParams(NM=4, NN=4))
     with pytest.raises(SimulationError, match="tire 2 .* off the plate"):
         pav.mode_shapes(np.array([10.0, 700.0, 10, 10]), np.full(4, 5.0))
+
+
+def test_check_positions_names_the_tire_off_the_plate():
+    from vrcommon.errors import SimulationError
+    pav = Pavement(PavementParams(NM=4, NN=4))
+    pav.check_positions(np.full(4, 10.0), np.full(4, 5.0))
+    with pytest.raises(SimulationError, match=r"tire 3 at \(x, y\) = \(nan, 5\) m is off"):
+        pav.check_positions(np.array([10.0, 10.0, np.nan, 10.0]), np.full(4, 5.0))
+
+
+def _flat_state(state):
+    """Every array of a Pavement.get_state() as bytes, by key."""
+    out = {}
+    for key, value in state.items():
+        if isinstance(value, dict):
+            out.update({f"{key}.{k}": np.asarray(v).tobytes() for k, v in value.items()})
+        else:
+            out[key] = np.asarray(value).tobytes()
+    return out
+
+
+@pytest.mark.parametrize("fast_kernel", [True, False])
+@pytest.mark.parametrize("integrator", [0, 1])
+def test_advance_leaves_the_state_of_a_step_with_its_contact_read(fast_kernel, integrator):
+    # Pavement.advance (a co-simulation slave's sub-steps before the last)
+    # skips the contact; the steps that follow, and the contacts read, must
+    # be bitwise those of predict / contact / accept at every step. The run
+    # changes the speed (the tail's memory is refitted) and the tracks (a
+    # lane change: the tail's tables are rebuilt) at steps where the
+    # contact is not read
+    params = PavementParams(NM=9, NN=5, fast_kernel=fast_kernel, integrator=integrator)
+    stepped, advanced = Pavement(params), Pavement(params)
+    x0 = np.array([283.29, 278.52, 283.29, 278.52])
+    y = np.array([10.1, 10.2, 13.9, 13.8])
+    force = np.array([3.0e4, 6.0e4, 3.1e4, 5.9e4])
+    for pav in (stepped, advanced):
+        pav.start(force, x0, y)
+    dt, x, speed = 5e-4, x0.copy(), np.full(4, 20.0)
+    for n in range(1, 41):
+        if n == 13:
+            speed = np.full(4, 25.0)
+        if n == 22:
+            y = y + 0.5
+        x = x + speed * dt
+        force = force * (1.0 + 1e-3 * np.sin(n))
+        stepped.predict(dt)
+        read = stepped.contact(x, y, speed, force)
+        stepped.accept(force, x, y)
+        if n % 5 == 0:
+            advanced.predict(dt)
+            again = advanced.contact(x, y, speed, force)
+            advanced.accept(force, x, y)
+            for a, b in zip(read, again):
+                assert a.tobytes() == b.tobytes()
+        else:
+            advanced.advance(dt, force, x, y, speed)
+    assert _flat_state(stepped.get_state()) == _flat_state(advanced.get_state())
