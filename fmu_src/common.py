@@ -232,7 +232,9 @@ class ModelSlave(Fmi2Slave):
     Hooks: make_model(*params) -> model; start_model(u) -> result at t0;
     substep(h, t, u) -> result at t + h; advance(h, t, u): a sub-step whose
     result is not published (all of a step's but its last; substep unless a
-    model can skip computing it); publish(t, result) writes outputs;
+    model can skip computing it); run_substeps(h, t_base, n, inputs): a
+    step's sub-steps (advance, then substep; a model that can take them in
+    one call overrides it); publish(t, result) writes outputs;
     check_inputs(u) may raise before the step touches the model;
     get_model_state() / set_model_state(state).
     """
@@ -627,12 +629,23 @@ class ModelSlave(Fmi2Slave):
         """The k sub-steps of h (s) of a step whose inputs end at ``new``;
         the sub-steps before the last get the inputs interpolated from the
         last communication point's."""
-        prev = self._prev
-        for j in range(1, k):
-            frac = j / k
-            self.advance(h, t_base + (n + j - 1) * h, (1.0 - frac) * prev + frac * new)
-        # the last sub-step ends at t + H, where the input is ``new``
-        return self.substep(h, t_base + (n + k - 1) * h, new)
+        if k == 1:
+            return self.substep(h, t_base + n * h, new)
+        # the inputs at each sub-step's end, (k, ...): the last is ``new``
+        frac = (np.arange(1, k + 1) / k).reshape((k,) + (1,) * new.ndim)
+        inputs = (1.0 - frac) * self._prev + frac * new
+        inputs[-1] = new
+        return self.run_substeps(h, t_base, n, inputs)
+
+    def run_substeps(self, h, t_base, n, inputs):
+        """Sub-steps of h (s), the j-th from t_base + (n + j) h (s), one per
+        row of ``inputs`` (the inputs at each sub-step's end; the last row
+        the step's); returns the last sub-step's result. A model that can
+        take them in one call overrides this."""
+        last = len(inputs) - 1
+        for j in range(last):
+            self.advance(h, t_base + (n + j) * h, inputs[j])
+        return self.substep(h, t_base + (n + last) * h, inputs[last])
 
     # -- FMU state -----------------------------------------------------------------
     def _parameters(self):

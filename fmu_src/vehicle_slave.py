@@ -118,12 +118,14 @@ class Vehicle(Fmi2Slave):
         return self.model.output_forces(force)
 
     def substep(self, h, t, u):
-        return self.model.output_forces(self.advance(h, t, u))
-
-    def advance(self, h, t, u):
         zc, vzc = u
         self.model.predict(h)
-        return self.model.accept(zc, vzc)
+        return self.model.output_forces(self.model.accept(zc, vzc))
+
+    def run_substeps(self, h, t_base, n, inputs):
+        # the road under the tires is known for the whole step: one call
+        # when the model is compiled (fast_kernel), the same numbers
+        return self.model.output_forces(self.model.roll(inputs[:, 0], inputs[:, 1], h))
 
     def publish(self, t, force):
         m = self.model

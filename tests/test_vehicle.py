@@ -166,6 +166,28 @@ def test_compiled_roll_is_the_python_loop_bit_for_bit():
     assert np.abs(python.state.z[3:]).max() > 1e-3          # the wheels did move
 
 
+@pytest.mark.parametrize("compiled", [False, True])
+def test_vehicle_roll_is_predict_and_accept_per_row(compiled):
+    """Vehicle.roll (Vehicle.fmu's sub-steps of a doStep) against predict and
+    accept row by row: the state and the returned tire forces (accept's, at
+    the last row) bit for bit, compiled (one call) or not, from the first
+    step and from a later one, with nonlinear laws."""
+    params = VehicleParams(beta2=30.0, beta4=0.4, damper_exponent=1.4, beta1=0.05)
+    t = np.arange(1, 13)[:, None] * 5e-4
+    surface, rate = 0.01 * np.sin(40.0 * t + np.arange(4)), 0.4 * np.cos(40.0 * t + np.arange(4))
+    stepped, rolled = Vehicle(params), Vehicle(params, compiled=compiled)
+    for vehicle in (stepped, rolled):
+        vehicle.start(np.zeros(4), np.zeros(4))
+    for rows in (slice(0, 5), slice(5, 12)):
+        for zc, vzc in zip(surface[rows], rate[rows]):
+            stepped.predict(5e-4)
+            force = stepped.accept(zc, vzc)
+        assert rolled.roll(surface[rows], rate[rows], 5e-4).tobytes() == force.tobytes()
+    for name in ("z", "v", "a", "a_prev"):
+        assert getattr(rolled.state, name).tobytes() == getattr(stepped.state, name).tobytes()
+    assert rolled.state.steps == stepped.state.steps == 12
+
+
 def test_preroll_without_numba_is_the_compiled_preroll(monkeypatch):
     """master.reference.preroll_vehicle takes the compiled loop when numba
     imports and the Python loop otherwise: the same state bit for bit, on

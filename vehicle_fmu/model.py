@@ -279,6 +279,23 @@ class Vehicle:
         self.state.accept(self.acceleration(self.state.z, self.state.v, force))
         return force
 
+    def roll(self, surface, rate, dt):
+        """One Zhai step of dt (s) per row of ``surface`` and ``rate`` (steps,
+        4): the road's elevation under the tires (m, up) and its rate (m/s)
+        at each step's end, as :meth:`accept` takes them; returns the
+        dynamic tire forces (N) at the last step's end. A compiled vehicle
+        runs the steps in one call (vehicle_fmu.kernels.roll), else
+        predict and accept per row: the same numbers to the bit."""
+        if self._compiled_acceleration is None:
+            for zc, vzc in zip(surface, rate):
+                self.predict(dt)
+                force = self.accept(zc, vzc)
+            return force
+        from . import kernels      # imported with the package already
+        kernels.roll(self, surface, rate, dt)
+        # what accept computes at the last step, from the state it leaves
+        return self.tire_forces(surface[-1], rate[-1])
+
     def body_acceleration(self):
         """Vertical acceleration of the body's centre of mass (m/s^2)."""
         return self.state.a[0]
