@@ -589,7 +589,7 @@ def test_a_rejected_step_leaves_every_state_exactly_as_before_it(estimator):
     # the first H is the largest, far too long for the tolerance: rejected
     slaves, alg = adaptive(1e-7, JacobiAlgorithm, estimator, 2, step=64 * TICK)
     before, restored = {}, []
-    step, restore = alg.do_step, alg._restore
+    step = alg.do_step
 
     def recording_step():
         before["state"] = snapshot(slaves, alg)
@@ -604,7 +604,12 @@ def test_a_rejected_step_leaves_every_state_exactly_as_before_it(estimator):
             now.append([s.tobytes() for s in alg.defect.scale.values()])
         restored.append(now == before["state"])
 
-    alg.do_step, alg._restore = recording_step, recording_restore
+    # the defect estimator rolls back to its last checkpoint and takes the
+    # steps accepted since again: the state is checked after both
+    rolls_back = "_roll_back" if estimator == "defect" else "_restore"
+    restore = getattr(alg, rolls_back)
+    alg.do_step = recording_step
+    setattr(alg, rolls_back, recording_restore)
     run_to_end(alg)
     assert alg.rejected >= 3
     # richardson: one restore after each coarse step, one after each
@@ -612,6 +617,44 @@ def test_a_rejected_step_leaves_every_state_exactly_as_before_it(estimator):
     coarse = len(alg.log) if estimator == "richardson" else 0
     assert len(restored) == coarse + alg.rejected
     assert all(restored)
+
+
+def test_checkpoints_save_fewer_states_and_change_nothing():
+    """The defect estimator's rollback with a checkpoint every 4 steps (the
+    default) against one before every step: the same steps, estimates,
+    rejections and results to the bit (a rollback restores the checkpoint
+    and takes the steps accepted since again: exact slaves, the same
+    numbers), a quarter of the states saved, and some rollbacks that did
+    take accepted steps again."""
+    runs = {}
+    for checkpoint in (1, 4):
+        slaves, alg = adaptive(1e-5, JacobiAlgorithm, "defect", 1, checkpoint=checkpoint)
+        saves, replayed = [0], [0]
+        save, roll_back = alg._save, alg._roll_back
+
+        def counting_save(save=save, saves=saves):
+            saves[0] += 1
+            return save()
+
+        def counting_roll_back(alg=alg, roll_back=roll_back, replayed=replayed):
+            replayed[0] += len(alg._saved[3])
+            roll_back()
+
+        alg._save, alg._roll_back = counting_save, counting_roll_back
+        points = run_to_end(alg)
+        values = [p.latest[name].values.tobytes() for p in points for name in slaves]
+        runs[checkpoint] = (values, alg.log, alg.rejected, saves[0], replayed[0],
+                            snapshot(slaves, alg), alg._saved)
+    every, fourth = runs[1], runs[4]
+    assert fourth[:3] == every[:3] and fourth[5] == every[5]
+    assert every[2] >= 3                        # rejections, far into the run too
+    assert max(t for t, _, _, accepted in every[1] if not accepted) > 0.2 * T_END
+    assert every[4] == 0 < fourth[4]            # some steps taken again
+    steps = len(every[1])
+    assert every[3] > 0.9 * steps and fourth[3] < 0.3 * steps, (every[3], fourth[3], steps)
+    assert fourth[6] is None                    # the last checkpoint freed at the end
+    with pytest.raises(ParameterError, match="checkpoint"):
+        adaptive(1e-3, JacobiAlgorithm, "defect", 1, checkpoint=0)
 
 
 @pytest.mark.parametrize("estimator", ["richardson", "energy", "defect"])

@@ -31,10 +31,15 @@ times counted in ticks (t = k * tick, never t += H). Two estimators:
     |y - u_pred| / s, s the largest |y| of that signal so far, the largest
     over the inputs. It is the extrapolation's error at the step's end, the
     local coupling error of that input, and goes as H^(p+1). No extra step;
-    a step above TOL is rolled back and retried with a smaller H (the state
-    is saved before each step), or with ``rollback=False`` only sets the
-    next H (``rollback="growing"``: the state is saved, and a step can be
-    retried, only before a step longer than the last one accepted). The
+    a step above TOL is rolled back and retried with a smaller H: the
+    states are saved before every ``checkpoint``-th step (a checkpoint), and
+    a rollback restores the last one and takes again the steps accepted
+    since (the same numbers to the bit, the slaves' states being exact), so
+    the states a run saves are a ``checkpoint``-th of its steps at the cost
+    of those steps taken twice at a rejection. With ``rollback=False`` the
+    estimate only sets the next H (``rollback="growing"``: the state is
+    saved, and a step can be retried, only before a step longer than the
+    last one accepted). The
     base's first p steps are iterated (its start-up): their defect is the
     iteration's residual, so they are taken at the H they come with and do
     not set the next one.
@@ -75,6 +80,10 @@ ESTIMATORS = ("richardson", "energy", "defect")
 #: default bounds of H, in internal steps
 DEFAULT_MIN_TICKS = 1
 DEFAULT_MAX_TICKS = 16
+#: the defect estimator's rollback saves the states before every this many
+#: steps (AdaptiveAlgorithm ``checkpoint``): a state of the baseline's
+#: Pavement.fmu is its 1 MB of modal arrays, some 0.1 ms a save
+CHECKPOINT_STEPS = 4
 
 
 class Point(NamedTuple):
@@ -323,6 +332,10 @@ class Driver:
     def latest(self):
         return self.base.latest
 
+    def close(self):
+        """Free what the driver holds of the slaves (their saved states):
+        before the slaves are freed. Nothing here."""
+
 
 class FixedSteps(Driver):
     """A fixed-step algorithm (Algorithm.do_step(n)) driven as an
@@ -367,12 +380,16 @@ class AdaptiveAlgorithm(Driver):
     bonds : master.coupling.PowerBond sequence (the energy estimator)
     floor : smallest scale of a signal (its unit) or of a bond's power (W)
     rollback : the defect estimator rolls back and retries a step above TOL
-        (True, default; the slaves' states are saved before each step
-        longer than step_min), only sets the next H from it (False), or
+        (True, default; the states saved at checkpoints, see ``checkpoint``),
+        only sets the next H from it (False), or
         "growing": the states are saved, and a step can be retried, only
         when it is longer than the last one accepted (a step no longer than
         one that met TOL is taken as it comes, and counted in
         ``violations`` when above TOL)
+    checkpoint : with rollback=True, the states are saved before every
+        ``checkpoint``-th step (default CHECKPOINT_STEPS; 1: before every
+        step): a rollback restores them and takes again the steps accepted
+        since, bit for bit as they were
     weighting : the defect estimator's weighting of the inputs (InputDefect):
         "input" (default, each input over its own scale) or "force" (a
         vehicle's zc, vzc of a tire as the tire force they make, with
@@ -383,7 +400,8 @@ class AdaptiveAlgorithm(Driver):
 
     def __init__(self, base, tick, stop_ticks, tolerance, estimator="richardson",
                  step_min=None, step_max=None, step=None, signals=None, bonds=(),
-                 floor=1e-12, rollback=True, weighting="input", tires=None):
+                 floor=1e-12, rollback=True, weighting="input", tires=None,
+                 checkpoint=CHECKPOINT_STEPS):
         self.m_min, self.m_max, m0 = step_bounds(tick, tolerance, estimator, step_min,
                                                  step_max, step, base.name, weighting)
         self.base, self.tick, self.stop = base, float(tick), int(stop_ticks)
@@ -414,6 +432,13 @@ class AdaptiveAlgorithm(Driver):
             raise ParameterError(f"parameter rollback={rollback!r}: must be True, False or "
                                  "'growing'")
         self.rollback = rollback
+        if not (isinstance(checkpoint, int) and checkpoint >= 1):
+            raise ParameterError(f"parameter checkpoint={checkpoint!r}: must be a whole number "
+                                 ">= 1 of steps")
+        self.checkpoint = checkpoint
+        #: (slaves' states, master's state, ticks, [ticks of each step
+        #: accepted since]) of the last checkpoint, or None
+        self._saved = None
         self._m_last = None                 # ticks of the last accepted step
         self.ticks = 0
         self.rejected = self.violations = 0
@@ -504,29 +529,30 @@ class AdaptiveAlgorithm(Driver):
         # leaves H as it was (grown from it, the first extrapolated step was
         # tried at 2^p times the first H and from unequal spacings)
         start_up = self._start_up()
-        # at step_min (or a last step shorter than it) there is no smaller
-        # step to retry with: no state to save
-        states = None
-        if self.rollback and m > self.m_min and not start_up and (
-                self.rollback is True or self._m_last is None or m > self._m_last):
-            states = self._save()
-        start, rejected = self.ticks, 0
+        self._checkpoint(m, start_up)
+        rejected = 0
         try:
             while True:
                 point, report = self._advance(m)
                 r = self.defect.error(self.base) / self.tolerance
-                accepted = r <= 1.0 or states is None or m <= self.m_min
+                # at step_min (or a last step shorter than it) there is no
+                # smaller step to retry with
+                accepted = r <= 1.0 or self._saved is None or m <= self.m_min
                 self.log.append((point.time, m * self.tick, r * self.tolerance, accepted))
                 if accepted:
                     break
                 rejected += 1
-                self._restore(*states, start)
+                self._roll_back()
                 self.h_wanted = self.controller.rejected(m * self.tick, r)
                 m = self._ticks(remaining)
-        finally:
-            if states is not None:
-                self._free(states[0])
-        if r > 1.0 and (m <= self.m_min or states is None):
+        except BaseException:
+            self.close()
+            raise
+        if self._saved is not None:
+            self._saved[3].append(m)
+        if self.rollback == "growing" or self.finished:
+            self.close()
+        if r > 1.0 and (m <= self.m_min or self._saved is None):
             self.violations += 1
         self.rejected += rejected
         self._m_last = m
@@ -535,6 +561,33 @@ class AdaptiveAlgorithm(Driver):
         if rejected:
             self.h_wanted = min(self.h_wanted, m * self.tick)
         return AdaptiveReport((point,), rejected, r * self.tolerance, report.iterations)
+
+    def _checkpoint(self, m, start_up):
+        """Save the states before a step of m ticks when it is a checkpoint's
+        turn (rollback, ``checkpoint``); none across a start-up step."""
+        if start_up or not self.rollback:
+            self.close()
+        elif self.rollback == "growing":
+            if m > self.m_min and (self._m_last is None or m > self._m_last):
+                self._saved = self._save() + (self.ticks, [])
+        elif self._saved is None or len(self._saved[3]) >= self.checkpoint:
+            self.close()
+            self._saved = self._save() + (self.ticks, [])
+
+    def _roll_back(self):
+        """Put every state back to what it was before the step just taken:
+        the last checkpoint, then the steps accepted since taken again."""
+        states, master, ticks, accepted = self._saved
+        self._restore(states, master, ticks)
+        for m in accepted:
+            self._advance(m)
+
+    def close(self):
+        """Free the states of the last checkpoint, if any (the run's end, a
+        failure: before the slaves are freed)."""
+        if self._saved is not None:
+            saved, self._saved = self._saved, None
+            self._free(saved[0])
 
     def _save(self):
         """(slaves' states, master's state) for _restore."""

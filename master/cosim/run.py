@@ -304,6 +304,7 @@ def run_cosim(config, algorithm="jacobi", step=None, extrapolation=None, fmu_dir
     max_iterations = 1
     with recorded_run(observer, progress):
         slaves = open_slaves(config, paths, values)
+        driver = None
         try:
             alg = make_algorithm(algorithm, slaves, connections, sim.dt if step is None else step,
                                  extrapolation, observed=observer.outputs, **options)
@@ -332,7 +333,11 @@ def run_cosim(config, algorithm="jacobi", step=None, extrapolation=None, fmu_dir
                     energy.observe(point)
             fatigue = pavement_fatigue(slaves["pavement"], config.pavement)
         finally:
-            close_slaves(slaves)
+            try:
+                if driver is not None:
+                    driver.close()
+            finally:
+                close_slaves(slaves)
     rows = observer.rows()
     energy_summary = energy.summary()
     loads = [Vehicle(v).static_wheel_load for v in config.vehicles]
