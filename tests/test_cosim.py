@@ -187,3 +187,46 @@ def test_co_simulation_reports_the_references_fatigue_and_where_it_is(fmu_dir):
     assert summary["max_strain_ue"] == pytest.approx(ref["max_strain_ue"], rel=1e-6)
     assert summary["damage_x_m"] == ref["damage_x_m"]
     assert summary["damage_x_m"] in np.linspace(282, 286, 9)
+
+
+def test_an_interrupted_adaptive_run_frees_its_checkpoint_before_the_slaves(fmu_dir,
+                                                                           monkeypatch):
+    """The defect estimator holds the states of its last checkpoint across
+    steps: a run interrupted between two steps (Ctrl-C, master.interrupts)
+    frees every state it took, and before the FMU instances are freed (a
+    state freed after its instance is a call on a freed FMU)."""
+    from master import interrupts
+    from master.cosim.slaves import FMUSlave
+    events, checks = [], [0]
+    get_state, free_state, close = FMUSlave.get_state, FMUSlave.free_state, FMUSlave.close
+
+    def taken(self):
+        state = get_state(self)
+        events.append(("get", self.name, id(state[0])))
+        return state
+
+    def freed(self, state):
+        events.append(("free", self.name, id(state[0])))
+        free_state(self, state)
+
+    def closed(self):
+        events.append(("close", self.name, None))
+        close(self)
+
+    def check():
+        checks[0] += 1
+        if checks[0] == 30:                   # mid-run, between two checkpoints
+            raise interrupts.Interrupted(2)
+
+    monkeypatch.setattr(FMUSlave, "get_state", taken)
+    monkeypatch.setattr(FMUSlave, "free_state", freed)
+    monkeypatch.setattr(FMUSlave, "close", closed)
+    monkeypatch.setattr(interrupts, "check", check)
+    with pytest.raises(interrupts.Interrupted) as info:
+        run_cosim(load_config(overrides=ADAPTIVE), "jacobi", extrapolation=2, fmu_dir=fmu_dir,
+                  adaptive=1e-4, estimator="defect")
+    assert len(info.value.rows) == 30
+    first_close = next(i for i, e in enumerate(events) if e[0] == "close")
+    taken_ids = [e[1:] for e in events if e[0] == "get"]
+    freed_before = [e[1:] for e in events[:first_close] if e[0] == "free"]
+    assert len(taken_ids) > 4 and sorted(taken_ids) == sorted(freed_before)
