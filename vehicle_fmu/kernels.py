@@ -17,6 +17,8 @@ disk; it only watches this file, so the loop closes over a fingerprint of
 the law functions' code, as pavement_fmu.kernels does: editing a law
 recompiles.
 """
+import numpy as np
+
 from vrcommon.compiled import code_fingerprint, import_numba
 from vrcommon import integrators
 from . import model
@@ -92,7 +94,7 @@ _LOOP = []
 def rigid_road_loop():
     """The pre-roll's loop compiled: f(z, v, a, a_prev, first, surface,
     rate, dt, psi, phi, kt, ct, beta1, *Vehicle.suspension) -> z, v, a,
-    a_prev (:func:`roll`)."""
+    a_prev, the dynamic tire forces at the last step (:func:`roll`)."""
     if not _LOOP:
         register()
         fingerprint = code_fingerprint(LAWS)
@@ -104,6 +106,7 @@ def rigid_road_loop():
             4) (m, m/s: the road under the tires at each step's end);
             ``first``: the first of them is the integrator's first step."""
             _key = len(fingerprint)    # noqa: F841
+            force = np.zeros(4)
             for k in range(surface.shape[0]):
                 weights = integrators.zhai_weights(dt, psi, phi, first and k == 0)
                 z, v = integrators.zhai_update(z, v, a, a_prev, dt, weights[0], weights[1],
@@ -111,7 +114,7 @@ def rigid_road_loop():
                 force = model.tire_force(surface[k] - z[3:], rate[k] - v[3:], kt, ct, beta1)
                 a_prev, a = a, model.accelerations(z, v, force, mass, corner_map, ksl, csl,
                                                    beta2, beta3, beta4, exponent)
-            return z, v, a, a_prev
+            return z, v, a, a_prev, force
 
         _LOOP.append(compiled_loop)
     return _LOOP[0]
@@ -122,11 +125,13 @@ def roll(vehicle, surface, rate, dt):
     ``dt`` (s) per row of ``surface`` and ``rate`` (steps, 4): the road's
     elevation under the tires (m, up) and its rate (m/s) at each step's end,
     as Vehicle.accept would take them. Its state is left as the Python loop
-    of predict and accept leaves it."""
+    of predict and accept leaves it; returns the dynamic tire forces (N)
+    that the last accept returns."""
     state = vehicle.state
     _, _, kt, ct, beta1, _ = vehicle.tire_law()
-    z, v, a, a_prev = rigid_road_loop()(
+    z, v, a, a_prev, force = rigid_road_loop()(
         state.z, state.v, state.a, state.a_prev, state.steps == 0, surface, rate, float(dt),
         state.psi, state.phi, kt, ct, beta1, *vehicle.suspension)
     state.z, state.v, state.a, state.a_prev = z, v, a, a_prev
     state.steps += len(surface)
+    return force

@@ -292,9 +292,7 @@ class Vehicle:
                 force = self.accept(zc, vzc)
             return force
         from . import kernels      # imported with the package already
-        kernels.roll(self, surface, rate, dt)
-        # what accept computes at the last step, from the state it leaves
-        return self.tire_forces(surface[-1], rate[-1])
+        return kernels.roll(self, surface, rate, dt)
 
     def body_acceleration(self):
         """Vertical acceleration of the body's centre of mass (m/s^2)."""
