@@ -6,7 +6,8 @@ roughness and pavement deflection included) and its rate (m/s). Outputs:
 tire forces on the pavement Ft1..Ft4 (N, down), contact points xt, yt (m) and
 their x-speed vxt (m/s), body acceleration ab (m/s^2), coordinates zb, theta,
 phi, zt1..zt4. Parameters: every VehicleParams field, the start state below,
-``fast_kernel`` (the accelerations compiled, bit for bit the same) and ``step``.
+``fast_kernel`` (the accelerations and a doStep's sub-steps compiled, bit for bit
+the same) and ``step``.
 
 Step semantics: an input set before doStep(t, H) is its value at t + H. The
 step is taken in k = ceil(H/step) sub-steps h = H/k, the inputs interpolated
@@ -74,11 +75,12 @@ class StartParams:
 @dataclass(frozen=True)
 class KernelParams:
     """How the vehicle FMU computes."""
-    fast_kernel: bool = spec(False, "", "the accelerations (eq. 7) compiled by numba, bit for "
-                             "bit the numpy form and some 30 us a sub-step less; the first "
-                             "instance in a process loads them from numba's cache, or compiles "
-                             "them (a few seconds, in a fresh host process whose FMU folder is "
-                             "new); without numba the numpy form", kind=bool)
+    fast_kernel: bool = spec(False, "", "the accelerations (eq. 7) compiled by numba, and a "
+                             "doStep's sub-steps in one compiled call, bit for bit the numpy "
+                             "form and some 30 us a sub-step less; the first instance in a "
+                             "process loads them from numba's cache, or compiles them (a few "
+                             "seconds, in a fresh host process whose FMU folder is new); "
+                             "without numba the numpy form", kind=bool)
 
 
 class Vehicle(Fmi2Slave):
