@@ -548,11 +548,12 @@ class AdaptiveAlgorithm(Driver):
         except BaseException:
             self.close()
             raise
-        if self._saved is not None:
+        retryable = self._saved is not None
+        if retryable:
             self._saved[3].append(m)
         if self.rollback == "growing" or self.finished:
             self.close()
-        if r > 1.0 and (m <= self.m_min or self._saved is None):
+        if r > 1.0 and (m <= self.m_min or not retryable):
             self.violations += 1
         self.rejected += rejected
         self._m_last = m
