@@ -153,6 +153,11 @@ class Pavement(Fmi2Slave):
         self.model.accept(force, x, y)
         return contact
 
+    def run_substeps(self, h, t_base, n, inputs):
+        # the sub-steps' positions are known: their sines in one call
+        self.model.expect_positions(inputs[:, 1], inputs[:, 2])
+        return super().run_substeps(h, t_base, n, inputs)
+
     def advance(self, h, t, u):
         # the surface of a sub-step before the step's last is not published:
         # not computed (the tail's memory, its flexibility, the road)

@@ -98,6 +98,8 @@ NO_STRAIN_OUTPUTS = np.zeros(12)
 NO_STRAIN_OUTPUTS.flags.writeable = False
 #: the tires of one vehicle: a pavement loaded by N vehicles has TIRES_PER_VEHICLE * N
 TIRES_PER_VEHICLE = 4
+#: the most sines along x that Pavement.expect_positions computes ahead (1 MB)
+AHEAD_VALUES = 1 << 17
 
 
 class Pavement:
@@ -171,6 +173,9 @@ class Pavement:
         self._relax_cache = (None, None, None, None)
         #: ((x bytes, patch sines, point sines), (y bytes, ...)) of the last positions
         self._shape_cache = ((None, None, None), (None, None, None))
+        #: {x bytes + y bytes: (patch sines, point sines) along x} of the
+        #: positions of coming steps (expect_positions)
+        self._shapes_ahead = {}
         #: contact patches a x b (m), shape (tires,) each, and their modal factors
         #: (tires, NM), (tires, NN) on the sines at the tires, or None for point
         #: loads (pavement_fmu.patch: R_mn and the patch-mean deflection)
@@ -268,11 +273,16 @@ class Pavement:
         (cx, sx, rx), (cy, sy, ry) = self._shape_cache
         if cx == kx and cy == ky:
             return sx, sy
-        self.check_positions(x, y)
-        if cx != kx:
-            sx = rx = _mode_sines(x, np.pi / p.L, p.NM, kernel=self._sine_kernel)
-            if self.patch_factors is not None:
-                sx = rx * self.patch_factors[0]
+        # positions announced by expect_positions were checked there
+        ahead = self._shapes_ahead.get(kx + ky) if cx != kx else None
+        if ahead is not None:
+            sx, rx = ahead
+        else:
+            self.check_positions(x, y)
+            if cx != kx:
+                sx = rx = _mode_sines(x, np.pi / p.L, p.NM, kernel=self._sine_kernel)
+                if self.patch_factors is not None:
+                    sx = rx * self.patch_factors[0]
         if cy != ky:
             sy = ry = _mode_sines(y, np.pi / p.B, p.NN)
             if self.patch_factors is not None:
@@ -282,18 +292,39 @@ class Pavement:
 
     def check_positions(self, x, y):
         """Raise SimulationError naming the first tire whose contact point
-        (x, y) (m) is off the plate or not finite."""
+        (x, y) (m) is off the plate or not finite; x, y of shape (tires,),
+        or (steps, tires) for several instants."""
         p = self.params
         x = np.asarray(x, dtype=float)
         y = np.asarray(y, dtype=float)
         # a NaN position fails every comparison (plain floats: four of each is
         # cheaper so than in numpy)
-        if not (all(0.0 <= v <= p.L for v in x.tolist())
-                and all(0.0 <= v <= p.B for v in y.tolist())):
+        if not (all(0.0 <= v <= p.L for v in x.ravel().tolist())
+                and all(0.0 <= v <= p.B for v in y.ravel().tolist())):
             off = (x < 0) | (x > p.L) | (y < 0) | (y > p.B) | ~np.isfinite(x) | ~np.isfinite(y)
-            i = int(np.flatnonzero(off)[0])
-            raise SimulationError(f"tire {i + 1} at (x, y) = ({x[i]:.6g}, {y[i]:.6g}) m is off "
+            i = int(np.flatnonzero(off.ravel())[0])
+            tire, xi, yi = i % x.shape[-1], x.flat[i], y.flat[i]
+            raise SimulationError(f"tire {tire + 1} at (x, y) = ({xi:.6g}, {yi:.6g}) m is off "
                                   f"the plate [0, {p.L:g}] x [0, {p.B:g}] m")
+
+    def expect_positions(self, x, y):
+        """Compute the sines at the tires' positions x, y (m) of coming steps,
+        one row per step (shape (steps, tires)), in one call (the first rows,
+        up to AHEAD_VALUES sines): mode_shapes then finds them, the same
+        numbers as it would compute. The rows it takes are checked
+        (check_positions), the others when mode_shapes meets them. A
+        co-simulation step knows the positions of its sub-steps beforehand."""
+        x = np.asarray(x, dtype=float)
+        y = np.asarray(y, dtype=float)
+        p = self.params
+        rows = max(1, AHEAD_VALUES // (x.shape[1] * p.NM))
+        x, y = x[:rows], y[:rows]
+        self.check_positions(x, y)
+        point = _mode_sines(x.ravel(), np.pi / p.L, p.NM,
+                            kernel=self._sine_kernel).reshape(x.shape + (p.NM,))
+        patch = point if self.patch_factors is None else point * self.patch_factors[0]
+        self._shapes_ahead = {x[j].tobytes() + y[j].tobytes(): (patch[j], point[j])
+                              for j in range(len(x))}
 
     def point_shapes(self, x, y):
         """sin(a_m x_i), shape (tires, NM), and sin(b_n y_i), shape (tires, NN),

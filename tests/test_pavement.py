@@ -252,3 +252,38 @@ def test_advance_leaves_the_state_of_a_step_with_its_contact_read(fast_kernel, i
         else:
             advanced.advance(dt, force, x, y, speed)
     assert _flat_state(stepped.get_state()) == _flat_state(advanced.get_state())
+
+
+@pytest.mark.parametrize("fast_kernel", [True, False])
+@pytest.mark.parametrize("patch", [0.0, 0.2])
+@pytest.mark.parametrize("ahead", [None, 2 * 4 * 300])
+def test_positions_expected_ahead_give_the_sines_mode_shapes_computes(fast_kernel, patch, ahead,
+                                                                      monkeypatch):
+    # Pavement.fmu announces a doStep's sub-step positions (expect_positions);
+    # mode_shapes must then hand out the very numbers it computes itself,
+    # with or without contact patches, and check what it was not told of;
+    # ahead: a cap of two rows' sines (the rows after them computed as met)
+    import pavement_fmu.model as model
+    if ahead is not None:
+        monkeypatch.setattr(model, "AHEAD_VALUES", ahead)
+    params = PavementParams(NM=300, NN=5, fast_kernel=fast_kernel, patch_a1=patch,
+                            patch_b1=patch, patch_a2=patch, patch_b2=patch)
+    told, fresh = Pavement(params), Pavement(params)
+    x = 280.0 + np.array([[0.0, -4.8, 0.0, -4.8]]) + 0.01 * np.arange(5)[:, None]
+    y = np.tile([10.1, 10.2, 13.9, 13.8], (5, 1))
+    told.expect_positions(x, y)
+    assert len(told._shapes_ahead) == (5 if ahead is None else 2)
+    for row in range(5):
+        expected = fresh.mode_shapes(x[row], y[row])
+        for a, b in zip(told.mode_shapes(x[row], y[row]), expected):
+            assert a.tobytes() == b.tobytes()
+        for a, b in zip(told.point_shapes(x[row], y[row]), fresh.point_shapes(x[row], y[row])):
+            assert a.tobytes() == b.tobytes()
+    from vrcommon.errors import SimulationError
+    bad = x.copy()
+    bad[3, 3] = 900.0                       # tire 4 at the fourth sub-step
+    with pytest.raises(SimulationError, match=r"tire 4 at \(x, y\) = \(900, 13.8\) m is off"):
+        told.expect_positions(bad, y)
+        told.mode_shapes(bad[3], y[3])      # a row past the cap: checked when met
+    with pytest.raises(SimulationError, match="tire 1 .* off the plate"):
+        told.mode_shapes(np.array([-1.0, 10, 10, 10]), y[0])
