@@ -20,7 +20,10 @@ wall times are run_cosim's and run_reference's own ``wall_s`` (from the
 start of the run to its summary: the FMUs' instantiation, the vehicle's
 pre-roll and the start-up loop included; the FMUs' build is not). Beside
 them the process's CPU time of each whole call (time.process_time: the FMUs
-run in this process), a steadier measure on a shared machine.
+run in this process), a steadier measure on a shared machine, and the
+paired ratio: each round's run over that round's reference (run just
+before it), whose median a slow spell of the machine shifts less than the
+ratio of the medians.
 """
 import argparse
 import json
@@ -136,19 +139,24 @@ def main(argv=None):
           f"{config.simulation.duration:g} s simulated, TOL {args.tolerance:g}, median of "
           f"{args.repeat} rounds, each run a fresh process (load average at the end: "
           f"{', '.join(f'{x:.1f}' for x in os.getloadavg())})")
-    print("| run | steps | rej. | H (ms) | wall (s), rounds | wall / reference | CPU (s) | "
+    print("| run | steps | rej. | H (ms) | wall (s), rounds | wall / reference | "
+          "paired: rounds' wall / reference, median (range) | CPU (s) | "
           "CPU / reference | estimate | true MA1 | true MZr | largest true of ab, w1, Ft1 |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     rounds = lambda xs: ", ".join(f"{x:.2f}" for x in xs)
     print(f"| reference solver | {ref['steps']} | - | {config.simulation.dt * 1e3:g} | "
-          f"{ref_wall:.2f} ({rounds(walls[-1])}) | 1 | {ref_cpu:.2f} ({rounds(cpus[-1])}) | 1 | "
-          "- | - | - | - |")
+          f"{ref_wall:.2f} ({rounds(walls[-1])}) | 1 | 1 | {ref_cpu:.2f} ({rounds(cpus[-1])}) | "
+          "1 | - | - | - | - |")
     for case in cases:
         s, t = results[case]
         wall, cpu = statistics.median(walls[case]), statistics.median(cpus[case])
+        # each round's runs follow one another: a slow spell of the machine
+        # hits the reference and the run of its round alike
+        paired = [w / r for w, r in zip(walls[case], walls[-1])]
         print(f"| {labels[case]} | {s['steps']} | {s['rejected_steps']} | "
               f"{s['H_min'] * 1e3:.3g}-{s['H_max'] * 1e3:.3g} | {wall:.2f} "
-              f"({rounds(walls[case])}) | {wall / ref_wall:.2f} | {cpu:.2f} "
+              f"({rounds(walls[case])}) | {wall / ref_wall:.2f} | "
+              f"{statistics.median(paired):.2f} ({min(paired):.2f}-{max(paired):.2f}) | {cpu:.2f} "
               f"({rounds(cpus[case])}) | {cpu / ref_cpu:.2f} | "
               f"{s['error_estimate']:.2e} | {t['MA1']:.2e} | {t['MZr']:.2e} | "
               f"{max(t[k] for k in SIGNALS):.2e} |")
