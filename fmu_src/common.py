@@ -250,6 +250,8 @@ class ModelSlave(Fmi2Slave):
         self.params = None
         self._built_from = None
         self._prev = None
+        #: {k: (1 - j/k, j/k), j = 1..k}: a step's input interpolation weights
+        self._interpolation = {}
         self._clock = (0.0, 0, None)          # (t_base, n, h): time = t_base + n*h
         self._failure = None
         self._start_time = 0.0
@@ -632,8 +634,11 @@ class ModelSlave(Fmi2Slave):
         if k == 1:
             return self.substep(h, t_base + n * h, new)
         # the inputs at each sub-step's end, (k, ...): the last is ``new``
-        frac = (np.arange(1, k + 1) / k).reshape((k,) + (1,) * new.ndim)
-        inputs = (1.0 - frac) * self._prev + frac * new
+        weights = self._interpolation.get(k)
+        if weights is None:
+            frac = (np.arange(1, k + 1) / k).reshape((k,) + (1,) * new.ndim)
+            weights = self._interpolation[k] = (1.0 - frac, frac)
+        inputs = weights[0] * self._prev + weights[1] * new
         inputs[-1] = new
         return self.run_substeps(h, t_base, n, inputs)
 
