@@ -16,7 +16,6 @@ from vrcommon.errors import SimulationError
 from vrcommon.finite import all_finite
 from vrcommon.integrators import check_stable_step
 from vehicle_fmu import Vehicle
-from vehicle_fmu import kernels as vehicle_kernels
 from pavement_fmu import Pavement
 from . import interrupts
 from .config import step_count, with_strain_line
@@ -31,22 +30,19 @@ def preroll_vehicle(vehicle, road, duration, dt):
     It starts at rest in static equilibrium on the road and arrives at t = 0
     close to its periodic response to the road, so the coupled run does not
     begin with a start-up transient (which decays over about 10 s, see
-    docs/MODEL.md). Returns (z, v) at t = 0, shape (7,) each.
+    docs/MODEL.md). Returns (z, v) at t = 0, shape (7,) each. A compiled
+    ``vehicle`` (Vehicle(compiled=True)) takes the steps in one call.
     """
     steps = int(round(duration / dt))
     t_start = -steps * dt
     x, _, vx = vehicle.contact_positions(t_start)
     vehicle.start(*road.rigid_surface(x, vx))
-    if vehicle_kernels.available():
-        # the road under the tires at every step, then the steps compiled
+    if steps:
+        # the road under the tires at every step, then the steps (in one
+        # call for a compiled vehicle: Vehicle.roll)
         x, _, vx = vehicle.contact_positions(t_start + np.arange(1, steps + 1)[:, None] * dt)
         surface, rate = road.rigid_surface(x.ravel(), np.broadcast_to(vx, x.shape).ravel())
-        vehicle_kernels.roll(vehicle, surface.reshape(x.shape), rate.reshape(x.shape), dt)
-    else:
-        for k in range(1, steps + 1):
-            vehicle.predict(dt)
-            x, _, vx = vehicle.contact_positions(t_start + k * dt)
-            vehicle.accept(*road.rigid_surface(x, vx))
+        vehicle.roll(surface.reshape(x.shape), rate.reshape(x.shape), dt)
     return vehicle.state.z.copy(), vehicle.state.v.copy()
 
 

@@ -189,17 +189,20 @@ def test_vehicle_roll_is_predict_and_accept_per_row(compiled):
 
 
 def test_preroll_without_numba_is_the_compiled_preroll(monkeypatch):
-    """master.reference.preroll_vehicle takes the compiled loop when numba
-    imports and the Python loop otherwise: the same state bit for bit, on
-    the paper's road with its rear tires' phase (the road sampled at every
-    step beforehand, against step by step)."""
+    """master.reference.preroll_vehicle of a compiled vehicle takes the
+    compiled loop when numba imports and the Python loop otherwise: the same
+    state bit for bit, on the paper's road with its rear tires' phase."""
     from master.reference import preroll_vehicle
     from pavement_fmu.road import RoadProfile
     from vehicle_fmu import kernels
     road = RoadProfile(3.4e-3, 2.3, paper_phase=True)
-    compiled = preroll_vehicle(Vehicle(), road, 0.5, 5e-4)
+    fast = Vehicle(compiled=True)
+    assert fast._compiled_acceleration is not None
+    compiled = preroll_vehicle(fast, road, 0.5, 5e-4)
     monkeypatch.setattr(kernels, "available", lambda: False)
-    python = preroll_vehicle(Vehicle(), road, 0.5, 5e-4)
+    plain = Vehicle(compiled=True)
+    assert plain._compiled_acceleration is None
+    python = preroll_vehicle(plain, road, 0.5, 5e-4)
     for a, b in zip(compiled, python):
         assert a.tobytes() == b.tobytes()
     assert np.abs(compiled[0]).max() > 1e-4

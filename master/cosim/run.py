@@ -72,7 +72,7 @@ def vehicle_parameters(config, params):
     # compile (open_slaves sets it for this process, whose cache serves it)
     vehicle["fast_kernel"] = False
     if config.simulation.preroll > 0:
-        z, v = preroll_vehicle(Vehicle(params), make_road(config.pavement),
+        z, v = preroll_vehicle(Vehicle(params, compiled=True), make_road(config.pavement),
                                config.simulation.preroll, config.simulation.dt)
         vehicle.update(zip(VEHICLE_START, z))
         vehicle.update(zip(VEHICLE_START_RATE, v))
