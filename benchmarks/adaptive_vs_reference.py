@@ -13,7 +13,7 @@ computed here from the rows the child saves, against one reference run
 of this process.
 
     python benchmarks/adaptive_vs_reference.py [--tolerance 1e-3] [--repeat 3]
-        [--duration S] [--set NAME=VALUE ...]
+        [--warmup 1] [--duration S] [--set NAME=VALUE ...]
 
 Default: the baseline (master/data/paper.toml), 4 s simulated. The
 wall times are run_cosim's and run_reference's own ``wall_s`` (from the
@@ -101,6 +101,9 @@ def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--tolerance", type=float, default=1e-3)
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--warmup", type=int, default=1,
+                    help="untimed rounds first (default 1): a checkout's first runs compile "
+                         "numba's caches, the vehicle's sub-step loop among them")
     ap.add_argument("--duration", type=float)
     ap.add_argument("--cases", help="comma-separated case numbers (default all): "
                     + "; ".join(f"{i} {label}" for i, (label, _, _) in enumerate(CASES)))
@@ -120,18 +123,23 @@ def main(argv=None):
     labels = {-1: "reference solver", **{c: CASES[c][0] for c in cases}}
     walls, cpus, results = {}, {}, {}
     with tempfile.TemporaryDirectory() as tmp:
-        for round_ in range(args.repeat):
+        for round_ in range(-args.warmup, args.repeat):
             for case in [-1] + cases:
                 path = Path(tmp) / f"rows{case}.npy"
                 out = subprocess.run([sys.executable, __file__, f"--one={case}",
                                       f"--rows={path}", *forwarded], check=True,
                                      capture_output=True, text=True).stdout
                 figures = json.loads(out.strip().splitlines()[-1])
+                if round_ < 0:
+                    continue
                 walls.setdefault(case, []).append(figures["wall_s"])
                 cpus.setdefault(case, []).append(figures["cpu_s"])
                 if case >= 0:
                     rows = np.load(path)
                     results[case] = (figures, true_errors(rows, figures, ref_rows, ref))
+            if round_ < 0:
+                print(f"warm-up round {args.warmup + round_ + 1} (not counted)", flush=True)
+                continue
             print(f"round {round_ + 1}: " + ", ".join(f"{labels[c]} {walls[c][-1]:.2f} s"
                                                     for c in [-1] + cases), flush=True)
     ref_wall, ref_cpu = statistics.median(walls[-1]), statistics.median(cpus[-1])
