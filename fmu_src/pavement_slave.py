@@ -154,14 +154,14 @@ class Pavement(Fmi2Slave):
         return contact
 
     def run_substeps(self, h, t_base, n, inputs):
-        # the sub-steps' positions are known: their sines in one call
+        # the sub-steps' positions are known: their sines in one call; the
+        # surface of a sub-step before the step's last is not published, so
+        # not computed (the tail's memory, its flexibility, the road), and
+        # those sub-steps' passes over the modes are one call
         self.model.expect_positions(inputs[:, 1], inputs[:, 2])
-        return super().run_substeps(h, t_base, n, inputs)
-
-    def advance(self, h, t, u):
-        # the surface of a sub-step before the step's last is not published:
-        # not computed (the tail's memory, its flexibility, the road)
-        self.model.advance(h, *u)
+        last = len(inputs) - 1
+        self.model.roll(h, *inputs[:last].transpose(1, 0, 2))
+        return self.substep(h, t_base + (n + last) * h, inputs[last])
 
     def publish(self, t, contact):
         force, x, y, _ = self._last_inputs

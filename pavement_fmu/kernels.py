@@ -36,7 +36,10 @@ accept, :func:`_zhai_accept` or :func:`_exponential_accept`, and its step,
 :func:`_zhai_step` or :func:`_exponential_step`) and what the pass does
 (PENDING: complete the pending accept, then step; COMPLETED: step from the
 slot S; ACCEPT: only complete the pending accept, for :meth:`FusedModes.sync`).
-Each of the six variants compiles with its own branch only.
+Each of the six variants compiles with its own branch only. A PENDING pass
+takes as many steps as it is given loads, each step's accept pending for
+the next (:meth:`FusedModes.roll`: a co-simulation slave's sub-steps whose
+contact is not read, in one call).
 
 **The physics is written once.** The kernels compile the per-mode laws of
 :mod:`pavement_fmu.laws` (``modal_coefficients``, ``cubic_force``,
@@ -325,47 +328,53 @@ def _build_pass(fingerprint, parallel, exponential, what):
         Y (NM, SLOTS, NN) the interleaved state, updated in place; P (NM, 5,
         NN) the exponential propagator's rows (else unused, (NM, 0, NN));
         rowf, colf, const the factors of modal_coefficients (the
-        coefficients are recomputed per mode); fsx = F_s sx_s (4, NM) and sy
-        (4, NN) the separable factors of the pending accept's load R_n;
-        step the STEP_SCALARS of the update. The contact: the deflection
-        (0:4) and its rate (4:8) at the tires into out, from the updated U,
-        U' (shapes sxc, syc; nx distinct abscissae, tires first[k], tire s
-        at tire_x[s]; nx = 0: none), summed per block into T (nblocks, 8, NN)
-        and the blocks added in order; the ACCEPT pass has none (out is left
-        as it is).
+        coefficients are recomputed per mode); fsx = F_s sx_s (passes, 4,
+        NM) and sy (passes, 4, NN) the separable factors of the pending
+        accepts' loads R_n, one pair per pass: a PENDING pass takes as many
+        steps as it is given loads (each step's accept pending for the
+        next, the same operations as that many passes; COMPLETED and ACCEPT
+        take one); step the STEP_SCALARS of the update. The contact: the
+        deflection (0:4) and its rate (4:8) at the tires into out, from the
+        U, U' of the last step (shapes sxc, syc; nx distinct abscissae,
+        tires first[k], tire s at tire_x[s]; nx = 0: none), summed per block
+        into T (nblocks, 8, NN) and the blocks added in order; the ACCEPT
+        pass has none (out is left as it is).
         """
         _key = len(fingerprint) + int(parallel) + int(exponential) + what    # noqa: F841
         NM, _, NN = Y.shape
         nblocks = T.shape[0]
         c = _constants(const)
         s = _constants(step)
-        for b in prange(nblocks):
-            acc = T[b]
-            acc[:, :] = 0.0
-            m_end = min(NM, (b + 1) * rows)
-            for m0 in range(b * rows, m_end, ROWS):
-                count = min(ROWS, m_end - m0)
-                for m in range(m0, m0 + count):
-                    f0, f1, f2, f3 = fsx[0, m], fsx[1, m], fsx[2, m], fsx[3, m]
-                    a2, s3x = rowf[0, m], rowf[1, m]
-                    y, p = Y[m], P[m]
-                    for n in range(NN):
-                        k = _coefficients(a2, colf[0, n], s3x, colf[1, n], c)
-                        # U''_n (f_n): the pending accept, or completed apart
-                        if what == COMPLETED:
-                            third = y[S_, n]
-                        elif exponential:
-                            third = _exponential_accept(y, n, k, _load(f0, f1, f2, f3, sy, n), s)
-                        else:
-                            third = _zhai_accept(y, n, k, _load(f0, f1, f2, f3, sy, n), s)
-                        if what == ACCEPT:
-                            y[S_, n] = third
-                        elif exponential:
-                            _exponential_step(y, p, n, third, k, s)
-                        else:
-                            _zhai_step(y, p, n, third, k, s)
-                if what != ACCEPT:
-                    _add_contact(acc, Y, sxc, first, nx, m0, count)
+        for j in range(fsx.shape[0]):
+            fj, syj = fsx[j], sy[j]
+            for b in prange(nblocks):
+                acc = T[b]
+                acc[:, :] = 0.0
+                m_end = min(NM, (b + 1) * rows)
+                for m0 in range(b * rows, m_end, ROWS):
+                    count = min(ROWS, m_end - m0)
+                    for m in range(m0, m0 + count):
+                        f0, f1, f2, f3 = fj[0, m], fj[1, m], fj[2, m], fj[3, m]
+                        a2, s3x = rowf[0, m], rowf[1, m]
+                        y, p = Y[m], P[m]
+                        for n in range(NN):
+                            k = _coefficients(a2, colf[0, n], s3x, colf[1, n], c)
+                            # U''_n (f_n): the pending accept, or completed apart
+                            if what == COMPLETED:
+                                third = y[S_, n]
+                            elif exponential:
+                                third = _exponential_accept(y, n, k,
+                                                            _load(f0, f1, f2, f3, syj, n), s)
+                            else:
+                                third = _zhai_accept(y, n, k, _load(f0, f1, f2, f3, syj, n), s)
+                            if what == ACCEPT:
+                                y[S_, n] = third
+                            elif exponential:
+                                _exponential_step(y, p, n, third, k, s)
+                            else:
+                                _zhai_step(y, p, n, third, k, s)
+                    if what != ACCEPT:
+                        _add_contact(acc, Y, sxc, first, nx, m0, count)
         if what != ACCEPT:
             _reduce(T, syc, tire_x, nx, out)
 
@@ -532,6 +541,32 @@ class FusedModes:
         self._predicted = False
         self.steps += 1
 
+    def roll(self, dt, force, x, y):
+        """Steps of dt (s) whose contact is not read, one per row of force (N),
+        x, y (m) (steps, tires), each ``predict(dt); accept(force, x, y)``:
+        the steps after the first in the pass of the first (its loads
+        stacked), the same numbers to the bit. After a start or a restore
+        without a pending accept, on the first step, or for more tires than
+        one vehicle's, step by step."""
+        if self._dt is not None or self._predicted:
+            raise SimulationError("Pavement.predict called twice without accept")
+        if self._load is None or self.steps == 0 or self.tires != LOAD_ROWS:
+            for row in zip(force, x, y):
+                self.predict(dt)
+                self.accept(*row)
+            return
+        shapes = [self.pav.mode_shapes(*row) for row in zip(x, y)]
+        loads = np.asarray(force, dtype=float)[:, :, None] * np.array([sx for sx, _ in shapes])
+        pending = self._load
+        # the step j completes the accept of step j - 1; the last accept waits
+        fsx = np.concatenate([pending[0][None], loads[:-1]])
+        sy = np.array([pending[1]] + [sy for _, sy in shapes[:-1]])
+        self._dt = float(dt)
+        self._run(None, (fsx, sy))
+        self._load = (loads[-1], shapes[-1][1])
+        self._predicted = False
+        self.steps += len(shapes)
+
     def _propagator_rows(self, dt):
         """The exponential propagator's rows 0, 1, 2, 3, 7 interleaved by mode
         rows, (NM, 5, NN) (rows 4, 5, 6 follow from 0 and 1)."""
@@ -563,12 +598,16 @@ class FusedModes:
                     keep[0], gain[0], keep[1], gain[1]]
         return np.array(step)
 
-    def _run(self, contact):
-        """The pass of the pending predict, its contact (or none) in it."""
+    def _run(self, contact, loads=None):
+        """The pass of the pending predict, its contact (or none) in it;
+        ``loads``: (fsx, sy) of that many steps, the first the pending
+        accept's (:meth:`roll`), instead."""
         pav = self.pav
         dt, self._dt = self._dt, None
-        pending = self._load is not None
-        fsx, sy = self._load if pending else (self._zero_x, self._zero_y)
+        pending = loads is not None or self._load is not None
+        if loads is None:
+            fsx, sy = self._load if pending else (self._zero_x, self._zero_y)
+            loads = fsx[None], sy[None]
         if contact is None:
             contact = (self._zero_x, self._no_tires, 0, self._zero_y, self._no_tires)
         if self.threads > 1:
@@ -580,7 +619,7 @@ class FusedModes:
             self._step_scalars = (key, self._scalars(dt, first))
         step = self._step_scalars[1]
         self.passes[PENDING if pending else COMPLETED](
-            self.Y, P, pav.row_factors, pav.col_factors, self._constants, fsx, sy,
+            self.Y, P, pav.row_factors, pav.col_factors, self._constants, *loads,
             step, *contact, self.rows, self._T, self._out)
         self._load = None
         self._predicted = True
@@ -599,7 +638,7 @@ class FusedModes:
             step = np.zeros(STEP_SCALARS)
             step[:2] = pav.modal_damping, pav.inverse_mass
             self.passes[ACCEPT](self.Y, self._no_propagator, pav.row_factors, pav.col_factors,
-                                self._constants, fsx, sy, step, self._zero_x, self._no_tires, 0,
+                                self._constants, fsx[None], sy[None], step, self._zero_x, self._no_tires, 0,
                                 self._zero_y, self._no_tires, self.rows, self._T, self._out)
             self._load = None
 

@@ -521,6 +521,28 @@ class Pavement:
             self.tail.follow(y, vx)
         self.accept(force, x, y)
 
+    def roll(self, dt, force, x, y, vx):
+        """Steps of dt (s) whose surface is not read, one per row of force
+        (N), x, y (m) and vx (m/s) (steps, tires): :meth:`advance` per row,
+        the modes' steps in one call where the stepper takes them so
+        (FusedModes.roll), the same state to the bit. A co-simulation
+        slave's sub-steps before a communication point are such steps."""
+        if not len(force):
+            return
+        if self.strain is not None:
+            # the gauge records every step's displacement
+            for row in zip(force, x, y, vx):
+                self.advance(dt, *row)
+            return
+        self._modes.roll(dt, force, x, y)
+        if self.tail is not None:
+            # the tail's memory does not see the modes, nor they it
+            for f, yi, v in zip(force, y, vx):
+                self.tail.predict(dt)
+                self.tail.follow(yi, v)
+                self.tail.accept(f)
+        self._dt = dt
+
     def get_state(self, exact=False):
         """The plate's state: the modes' integrator state and X1, X2 as the
         numpy path keeps them (any stepper takes it), the tail's and the
@@ -612,6 +634,11 @@ class ModeStepper(Protocol):
         U''_{n+1} (f_{n+1}) from eq. (15) at the predicted state; the steps
         taken count one more."""
 
+    def roll(self, dt, force, x, y):
+        """Steps whose contact is not read, one per row of force (N), x, y (m)
+        (steps, tires): ``predict(dt); accept(force, x, y)`` per row, or
+        the same numbers in fewer calls."""
+
     def displacement(self):
         """U (m), (NM, NN), after a contact or an accept: the predicted
         amplitudes, to read, without completing a pending accept."""
@@ -685,6 +712,11 @@ class NumpyModes:
             st.accept(pav.explicit_force(st.z, self._internal, load))
         else:
             st.accept(pav.acceleration(st.z, st.v, self._internal, load))
+
+    def roll(self, dt, force, x, y):
+        for row in zip(force, x, y):
+            self.predict(dt)
+            self.accept(*row)
 
     def state(self):
         return self._state, self._internal

@@ -255,6 +255,68 @@ def test_advance_leaves_the_state_of_a_step_with_its_contact_read(fast_kernel, i
 
 
 @pytest.mark.parametrize("fast_kernel", [True, False])
+@pytest.mark.parametrize("integrator", [0, 1])
+@pytest.mark.parametrize("vehicles, strain", [(1, False), (2, False), (1, True)])
+def test_roll_is_advance_per_row(fast_kernel, integrator, vehicles, strain):
+    # Pavement.roll takes the unread sub-steps of a doStep at once (the
+    # fused kernel: their passes in one call, the loads stacked); state and
+    # the contacts read between the runs of rows must be bitwise those of
+    # advance per row, through a speed change and a lane change inside a
+    # run of rows, from the first step (no accept pending: step by step),
+    # with two vehicles' tires (step by step) and with the strain gauge
+    # (which records every step: step by step)
+    params = PavementParams(NM=9, NN=5, fast_kernel=fast_kernel, integrator=integrator,
+                            strain=strain)
+    tires = 4 * vehicles
+    advanced, rolled = Pavement(params, tires=tires), Pavement(params, tires=tires)
+    x = np.tile([283.29, 278.52, 283.29, 278.52], vehicles) - 9.0 * np.repeat(
+        np.arange(vehicles), 4)
+    y = np.tile([10.1, 10.2, 13.9, 13.8], vehicles)
+    force = np.tile([3.0e4, 6.0e4, 3.1e4, 5.9e4], vehicles)
+    for pav in (advanced, rolled):
+        pav.start(force, x, y)
+    calls = []
+    if fast_kernel:
+        rolled._modes.passes = {what: (lambda *a, _kernel=kernel: (calls.append(len(a[5])),
+                                                                  _kernel(*a)))
+                                for what, kernel in rolled._modes.passes.items()}
+    dt, speed, rows = 5e-4, np.full(tires, 20.0), []
+    for n in range(1, 31):
+        if n == 13:
+            speed = np.full(tires, 25.0)
+        if n == 17:
+            y = y + 0.5
+        x = x + speed * dt
+        force = force * (1.0 + 1e-3 * np.sin(n))
+        if n % 6:
+            advanced.advance(dt, force, x, y, speed)
+            rows.append((force, x, y, speed))
+            continue
+        rolled.roll(dt, *(np.array(column) for column in zip(*rows)))
+        rows = []
+        for pav in (advanced, rolled):
+            pav.predict(dt)
+        read = [pav.contact(x, y, speed, force) for pav in (advanced, rolled)]
+        for a, b in zip(*read):
+            assert a.tobytes() == b.tobytes()
+        for pav in (advanced, rolled):
+            pav.accept(force, x, y)
+        # exact: a state that completes the pending accept (get_state())
+        # would leave the next run none to stack on
+        assert (_flat_state(advanced.get_state(exact=True))
+                == _flat_state(rolled.get_state(exact=True)))
+    rolled.roll(dt, *(np.empty((0, tires)),) * 4)          # no rows: nothing
+    passes = list(calls)
+    assert _flat_state(advanced.get_state()) == _flat_state(rolled.get_state())
+    if fast_kernel:
+        # passes and the steps in each: the first run of five rows step by
+        # step (no accept pending), the four after it one stacked pass each
+        # (one vehicle, no gauge), and a contact step after each run
+        stacked = vehicles == 1 and not strain
+        assert passes == ([1] * 6 + [5, 1] * 4 if stacked else [1] * 30)
+
+
+@pytest.mark.parametrize("fast_kernel", [True, False])
 @pytest.mark.parametrize("patch", [0.0, 0.2])
 @pytest.mark.parametrize("ahead", [None, 2 * 4 * 300])
 def test_positions_expected_ahead_give_the_sines_mode_shapes_computes(fast_kernel, patch, ahead,
