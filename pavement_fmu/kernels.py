@@ -638,8 +638,9 @@ class FusedModes:
             step = np.zeros(STEP_SCALARS)
             step[:2] = pav.modal_damping, pav.inverse_mass
             self.passes[ACCEPT](self.Y, self._no_propagator, pav.row_factors, pav.col_factors,
-                                self._constants, fsx[None], sy[None], step, self._zero_x, self._no_tires, 0,
-                                self._zero_y, self._no_tires, self.rows, self._T, self._out)
+                                self._constants, fsx[None], sy[None], step, self._zero_x,
+                                self._no_tires, 0, self._zero_y, self._no_tires, self.rows,
+                                self._T, self._out)
             self._load = None
 
     def displacement(self):
