@@ -11,6 +11,10 @@ target: the FMI calls and the master at most 50 us a step at 9 modes):
   extrapolation, the recording and energy observers, interrupts.check) over
   two slaves that do nothing but hand back an array.
 
+- yardstick: a fixed mix of small numpy and Python calls (yardstick_cost),
+  the machine's speed at the kind of work the other two parts are made
+  of; the own cost over it is a figure that a slower day moves less.
+
 Each figure is the process's CPU time per macro step, the smallest of
 ``--rounds`` rounds, each part in a fresh process. Figures, not a timed
 test; on a shared machine they are noisy.
@@ -126,6 +130,23 @@ def master_cost(rounds, steps):
     return best_of(run, rounds, steps, prepare)
 
 
+def yardstick_cost(rounds, steps):
+    """CPU us of a fixed mix of small numpy and Python calls (an affine
+    combination and a comparison of two 24-value arrays, a copy, a sum of
+    their list), the kind the master's and the adapter's steps are made of:
+    the machine's speed at this work, so that figures of different days can
+    be told apart from changes of the code."""
+    import numpy as np
+    a, b = np.linspace(0.0, 1.0, 24), np.linspace(1.0, 2.0, 24)
+
+    def run(n):
+        for _ in range(n):
+            x = 2.0 * a - b
+            np.copyto(x, a, where=a == b)
+            sum(x.copy().tolist())
+    return best_of(run, rounds, 10 * steps)
+
+
 def best_of(run, rounds, steps, prepare=None):
     if prepare:
         prepare()
@@ -141,7 +162,8 @@ def best_of(run, rounds, steps, prepare=None):
 
 
 def child(part, rounds, steps):
-    cost = fmi_cost(rounds, steps) if part == "fmi" else master_cost(rounds, steps)
+    cost = {"fmi": fmi_cost, "master": master_cost, "yardstick": yardstick_cost}[part](rounds,
+                                                                                  steps)
     print(json.dumps({"us": cost}))
 
 
@@ -166,6 +188,7 @@ def main(argv=None):
     fmi = measure("fmi", args.rounds, args.steps)
     fmi_off = measure("fmi", args.rounds, args.steps, window=False)
     master = measure("master", args.rounds, args.steps)
+    yardstick = measure("yardstick", args.rounds, args.steps)
     print(f"9 modes, CPU time per macro step, the smallest of {args.rounds} rounds of "
           f"{args.steps} steps (load average {os.getloadavg()[0]:.1f})")
     print("| part | us |\n|---|---|")
@@ -173,6 +196,8 @@ def main(argv=None):
     print(f"| FMI calls, VRCOSIM_FMU_WINDOW=off | {fmi_off:.1f} |")
     print(f"| master (idle slaves) | {master:.1f} |")
     print(f"| own cost (window + master) | {fmi + master:.1f} |")
+    print(f"\nyardstick (yardstick_cost: the machine's speed at small numpy and Python calls): "
+          f"{yardstick:.2f} us; own cost = {(fmi + master) / yardstick:.1f} yardsticks")
 
 
 if __name__ == "__main__":
