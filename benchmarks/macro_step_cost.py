@@ -162,8 +162,8 @@ def best_of(run, rounds, steps, prepare=None):
 
 
 def child(part, rounds, steps):
-    cost = {"fmi": fmi_cost, "master": master_cost, "yardstick": yardstick_cost}[part](rounds,
-                                                                                  steps)
+    parts = {"fmi": fmi_cost, "master": master_cost, "yardstick": yardstick_cost}
+    cost = parts[part](rounds, steps)
     print(json.dumps({"us": cost}))
 
 

@@ -230,11 +230,10 @@ class ModelSlave(Fmi2Slave):
     feedthrough : {output name: input names it depends on directly}.
 
     Hooks: make_model(*params) -> model; start_model(u) -> result at t0;
-    substep(h, t, u) -> result at t + h; advance(h, t, u): a sub-step whose
-    result is not published (all of a step's but its last; substep unless a
-    model can skip computing it); run_substeps(h, t_base, n, inputs): a
-    step's sub-steps (advance, then substep; a model that can take them in
-    one call overrides it); publish(t, result) writes outputs;
+    substep(h, t, u) -> result at t + h; run_substeps(h, t_base, n, inputs):
+    a step's sub-steps, substep per row (a model that can skip what is not
+    published, all of a step's sub-steps but the last, or take them in one
+    call overrides it); publish(t, result) writes outputs;
     check_inputs(u) may raise before the step touches the model;
     get_model_state() / set_model_state(state).
     """
@@ -647,10 +646,9 @@ class ModelSlave(Fmi2Slave):
         row of ``inputs`` (the inputs at each sub-step's end; the last row
         the step's); returns the last sub-step's result. A model that can
         take them in one call overrides this."""
-        last = len(inputs) - 1
-        for j in range(last):
-            self.advance(h, t_base + (n + j) * h, inputs[j])
-        return self.substep(h, t_base + (n + last) * h, inputs[last])
+        for j, u in enumerate(inputs):
+            result = self.substep(h, t_base + (n + j) * h, u)
+        return result
 
     # -- FMU state -----------------------------------------------------------------
     def _parameters(self):
@@ -778,9 +776,6 @@ class ModelSlave(Fmi2Slave):
     # -- hooks ---------------------------------------------------------------------
     def check_inputs(self, u):
         pass
-
-    def advance(self, h, t, u):
-        self.substep(h, t, u)
 
     # -- modelDescription.xml ------------------------------------------------------------
     def to_xml(self, model_options=dict()):

@@ -548,8 +548,6 @@ class FusedModes:
         stacked), the same numbers to the bit. After a start or a restore
         without a pending accept, on the first step, or for more tires than
         one vehicle's, step by step."""
-        if self._dt is not None or self._predicted:
-            raise SimulationError("Pavement.predict called twice without accept")
         if self._load is None or self.steps == 0 or self.tires != LOAD_ROWS:
             for row in zip(force, x, y):
                 self.predict(dt)
@@ -561,7 +559,7 @@ class FusedModes:
         # the step j completes the accept of step j - 1; the last accept waits
         fsx = np.concatenate([pending[0][None], loads[:-1]])
         sy = np.array([pending[1]] + [sy for _, sy in shapes[:-1]])
-        self._dt = float(dt)
+        self.predict(dt)            # the call order checked, as a step's
         self._run(None, (fsx, sy))
         self._load = (loads[-1], shapes[-1][1])
         self._predicted = False
